@@ -1,0 +1,120 @@
+"""Reading a COCO-format caption folder.
+
+Layout (what the simulator writes)::
+
+  DIR/images/*.png
+  DIR/captions.json   {"images": [{"id", "file_name"}], "annotations": [{"image_id", "caption"}]}
+
+`file_name` is relative to ``DIR/images`` (a leading ``images/`` is also accepted).
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+
+import numpy as np
+
+# CLIP's RGB normalisation (Radford et al. 2021); our CLIP is trained from scratch, but keeping
+# the constants makes a loaded HF checkpoint see inputs in the range it was trained on.
+CLIP_MEAN = np.array([0.48145466, 0.4578275, 0.40821073], np.float32)
+CLIP_STD = np.array([0.26862954, 0.26130258, 0.27577711], np.float32)
+
+
+@dataclasses.dataclass(frozen=True)
+class CaptionDataset:
+  """A COCO-format caption set held on the host.
+
+  Attributes:
+    root: the folder.
+    image_ids: [N] int image ids, in file order.
+    image_paths: N absolute paths to the PNGs.
+    captions: N lists of reference caption strings (5 each for our renders).
+  """
+  root: str
+  image_ids: list[int]
+  image_paths: list[str]
+  captions: list[list[str]]
+
+  def __len__(self) -> int:
+    return len(self.image_ids)
+
+  def references(self) -> dict[int, list[str]]:
+    """{image_id: [reference captions]}, the `gts` of the COCO scorers."""
+    return dict(zip(self.image_ids, self.captions))
+
+
+def load_caption_folder(root: str) -> CaptionDataset:
+  """Reads ``root/captions.json``; images without any caption are dropped.
+
+  Raises:
+    FileNotFoundError: if captions.json or a referenced image is missing.
+  """
+  with open(os.path.join(root, "captions.json")) as f:
+    meta = json.load(f)
+  caps: dict[int, list[str]] = {}
+  for ann in meta["annotations"]:
+    caps.setdefault(int(ann["image_id"]), []).append(str(ann["caption"]))
+  ids, paths, refs = [], [], []
+  for im in meta["images"]:
+    iid = int(im["id"])
+    if iid not in caps:
+      continue
+    name = im["file_name"]
+    if name.startswith("images/"):
+      name = name[len("images/"):]
+    path = os.path.join(root, "images", name)
+    if not os.path.exists(path):
+      raise FileNotFoundError(f"{path} is listed in captions.json but missing")
+    ids.append(iid)
+    paths.append(os.path.abspath(path))
+    refs.append(caps[iid])
+  return CaptionDataset(root=root, image_ids=ids, image_paths=paths, captions=refs)
+
+
+def load_images(paths: list[str], size: int = 224, normalize: bool = True) -> np.ndarray:
+  """Loads PNGs as a float32 batch.
+
+  Args:
+    paths: B image paths.
+    size: output side in pixels (bicubic resize when the file differs).
+    normalize: apply CLIP's mean/std; otherwise values are in [0, 1].
+
+  Returns:
+    float32 [B, size, size, 3] (NHWC, the layout of our Flax convolutions).
+  """
+  from PIL import Image  # host-only dependency; keep it out of the jitted modules' imports
+
+  out = np.empty((len(paths), size, size, 3), np.float32)
+  for i, p in enumerate(paths):
+    im = Image.open(p).convert("RGB")
+    if im.size != (size, size):
+      im = im.resize((size, size), Image.BICUBIC)
+    out[i] = np.asarray(im, np.float32) / 255.0
+  if normalize:
+    out = (out - CLIP_MEAN) / CLIP_STD
+  return out
+
+
+def write_caption_folder(root: str, images: np.ndarray, captions: list[list[str]]) -> None:
+  """Writes a COCO-format folder (used by tests to make tiny synthetic sets).
+
+  Args:
+    root: output folder (created).
+    images: uint8 [N, H, W, 3].
+    captions: N lists of caption strings.
+  """
+  from PIL import Image
+
+  os.makedirs(os.path.join(root, "images"), exist_ok=True)
+  meta = {"images": [], "annotations": []}
+  ann_id = 0
+  for i, (im, caps) in enumerate(zip(images, captions)):
+    name = f"{i:06d}.png"
+    Image.fromarray(np.asarray(im, np.uint8)).save(os.path.join(root, "images", name))
+    meta["images"].append({"id": i, "file_name": name})
+    for c in caps:
+      meta["annotations"].append({"id": ann_id, "image_id": i, "caption": c})
+      ann_id += 1
+  with open(os.path.join(root, "captions.json"), "w") as f:
+    json.dump(meta, f)

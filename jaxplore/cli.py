@@ -1,0 +1,74 @@
+"""The `jaxplore` command: explore | scene | bench (train and evaluate come with their parts)."""
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+
+
+def _explore(a):
+  from jaxplore.explore import ExploreArgs, explore
+  summary = explore(ExploreArgs(family=a.family, split=a.split, index=a.index, steps=a.steps,
+                                seed=a.seed, out=a.out, noise=a.noise,
+                                frame_every=a.frame_every))
+  print(json.dumps({k: v for k, v in summary.items() if k != "report"}, indent=2))
+  print(f"report: {summary['report']}")
+
+
+def _scene(a):
+  from jaxplore.sim.views import write_scene_views
+  paths = write_scene_views(a.family, a.split, a.index, a.out, views=a.views)
+  for p in paths:
+    print(p)
+
+
+def main(argv=None):
+  p = argparse.ArgumentParser(prog="jaxplore", description=__doc__)
+  sub = p.add_subparsers(dest="command", required=True)
+
+  e = sub.add_parser("explore", help="run the agent in one apartment and write a report")
+  e.add_argument("--family", default="small", choices=["small", "large"])
+  e.add_argument("--split", default="val", choices=["train", "val", "test"])
+  e.add_argument("--index", type=int, default=0, help="apartment index within the split")
+  e.add_argument("--steps", type=int, default=300, help="episode length in actions")
+  e.add_argument("--seed", type=int, default=0, help="PRNG seed (start pose, noise, policy)")
+  e.add_argument("--noise", type=float, default=1.0,
+                 help="actuation/odometry noise multiplier (0 = noise-free)")
+  e.add_argument("--frame-every", type=int, default=50, help="steps between report frames")
+  e.add_argument("--out", default=None, help="report folder (default runs/explore-<time>)")
+  e.set_defaults(fn=_explore)
+
+  s = sub.add_parser("scene", help="write an apartment's floor plan and rendered views")
+  s.add_argument("--family", default="small", choices=["small", "large"])
+  s.add_argument("--split", default="val", choices=["train", "val", "test"])
+  s.add_argument("--index", type=int, default=0)
+  s.add_argument("--views", type=int, default=4, help="number of rendered views")
+  s.add_argument("--out", required=True, help="output folder")
+  s.set_defaults(fn=_scene)
+
+  b = sub.add_parser("bench", help="throughput benchmarks (see benchmarks/README.md)")
+  bsub = b.add_subparsers(dest="target", required=True)
+  be = bsub.add_parser("env", help="env-steps/s: physics, rendering, full step, and peers")
+  be.add_argument("--batch", default="1,16,256", help="comma-separated batch sizes")
+  be.add_argument("--steps", type=int, default=20, help="timed env steps per measurement")
+  be.add_argument("--family", default="small", choices=["small", "large"])
+  be.add_argument("--peers", action="store_true", help="also time the MuJoCo C peers")
+  be.add_argument("--peer-threads", type=int, default=0, help="rollout threads (0 = all cores)")
+  be.add_argument("--csv", default=None, help="append rows to this CSV")
+  be.add_argument("--json", action="store_true", help="print machine-readable results")
+  be.set_defaults(fn=lambda a: __import__("jaxplore.bench.env", fromlist=["main"]).main(a))
+
+  a = p.parse_args(argv)
+  try:
+    a.fn(a)
+  except (ValueError, TypeError) as err:
+    print(f"jaxplore {a.command}: error: {err}", file=sys.stderr)
+    return 2
+  return 0
+
+
+if __name__ == "__main__":
+  sys.exit(main())

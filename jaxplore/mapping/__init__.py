@@ -1,0 +1,12 @@
+"""Mapping: depth projection, the neural mapper, pose estimation, registration, map metrics.
+
+Modules (all functions are written for ONE agent; batch them with `jax.vmap`):
+  geometry      pose algebra (Eq. 1 of the paper): compose, relative delta, angle wrap.
+  projection    depth image -> egocentric local map (geometric, no parameters).
+  registration  local map -> global map (warp + moving-average fusion in a window),
+                ground-truth local maps and ground-truth global maps from the scene grid.
+  mapper        Flax NNX mapper: RGB + depth -> L x L x 2 occupancy-anticipation logits.
+  pose          Flax NNX pose estimator: corrected odometry from two local maps.
+  metrics       IoU, Acc (m²), AS (m², %) of a global map against the ground truth.
+  train         one jitted train step for the mapper and the pose estimator.
+"""

@@ -1,0 +1,166 @@
+"""Geometric projection of a depth image into an egocentric local map (no parameters).
+
+Local-map convention (used by every module in `jaxplore.mapping`):
+  * A local map is float32 [L, L, 2] with L odd (101 by default), cells of `cell_size`
+    metres (5 cm); channel 0 is the obstacle probability, channel 1 the explored probability.
+  * The agent stands at the CENTRE of cell (a, a), a = L // 2 (cell (50, 50) for L = 101);
+    centring (rather than OccAnt's bottom-centre) lets the mapper anticipate behind and beside
+    the agent and makes rotation about the agent a permutation of cells for multiples of 90°.
+  * Image-like axes, agent looking "up": row 0 is the farthest ahead, rows grow backwards;
+    column 0 is the farthest left, columns grow to the agent's right. Cell (r, c) covers the
+    agent-frame square forward in [(a - r - 0.5), (a - r + 0.5)) * cell_size and left in
+    [(a - c - 0.5), (a - c + 0.5)) * cell_size; its centre is
+    forward = (a - r) * cell_size, left = (a - c) * cell_size.
+
+Camera (the simulator's contract): pinhole at `camera_height` above the floor on the agent's
+origin, pitch 0, optical axis along the heading; fx = fy = (W/2)/tan(hfov/2), cx = W/2,
+cy = H/2; depth is z-depth in metres with 0 meaning "no return". The point seen by pixel
+(r, c) with depth d is, in the agent frame (forward, left, up):
+  x_n = (c + 0.5 - cx)/fx,  y_n = (r + 0.5 - cy)/fy,
+  forward = d,  left = -x_n * d,  up = camera_height - y_n * d.
+
+Labels (OccAnt's geometric ego map, Ramakrishnan et al. 2020, with its height thresholds):
+  * a point is *valid* if min_depth <= d <= max_depth (so d = 0 is dropped), it lies inside
+    the local map, and its height is <= obstacle_max_height (ceiling points say nothing about
+    the floor below them);
+  * a cell is *explored* (channel 1 = 1) if >= explored_min_points valid points fall in it;
+  * a cell is an *obstacle* (channel 0 = 1) if >= obstacle_min_points valid points with
+    height in [obstacle_min_height, obstacle_max_height] fall in it. Points below the band are
+    floor: they mark the cell explored but not occupied.
+  Rays are not traced: cells between the camera and a hit stay unknown unless a floor point
+  lands in them (as in OccAnt); anticipation of the rest is the mapper's job.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+
+@dataclasses.dataclass(frozen=True)
+class CameraConfig:
+  """Pinhole depth camera of the agent (the simulator's defaults)."""
+  height: int = 128            # image rows H
+  width: int = 128             # image columns W
+  hfov_deg: float = 90.0       # horizontal field of view, degrees
+  camera_height: float = 0.88  # optical centre above the floor, metres
+  min_depth: float = 0.1       # metres; nearer returns are invalid
+  max_depth: float = 10.0      # metres; farther returns are invalid
+
+  @property
+  def focal(self) -> float:
+    """fx = fy in pixels (square pixels)."""
+    return (self.width / 2.0) / math.tan(math.radians(self.hfov_deg) / 2.0)
+
+  def normalised_coords(self) -> tuple[np.ndarray, np.ndarray]:
+    """Per-pixel (x_n [H, W], y_n [H, W]) float32: x_n > 0 right, y_n > 0 down."""
+    f = self.focal
+    c = (np.arange(self.width, dtype=np.float64) + 0.5 - self.width / 2.0) / f
+    r = (np.arange(self.height, dtype=np.float64) + 0.5 - self.height / 2.0) / f
+    xn, yn = np.meshgrid(c, r)
+    return xn.astype(np.float32), yn.astype(np.float32)
+
+
+@dataclasses.dataclass(frozen=True)
+class LocalMapConfig:
+  """Egocentric local map geometry and projection thresholds (module docstring)."""
+  size: int = 101                    # L, odd
+  cell_size: float = 0.05            # metres per cell
+  obstacle_min_height: float = 0.2   # metres above the floor (OccAnt HEIGHT_THRESH[0])
+  obstacle_max_height: float = 1.5   # metres above the floor (OccAnt HEIGHT_THRESH[1])
+  obstacle_min_points: int = 1       # points in the band needed to call a cell occupied
+  explored_min_points: int = 1       # valid points needed to call a cell explored
+
+  def __post_init__(self):
+    if self.size % 2 != 1 or self.size < 3:
+      raise ValueError(f"LocalMapConfig.size must be odd and >= 3 (the agent sits on the "
+                       f"centre cell); got {self.size}")
+    if not self.cell_size > 0:
+      raise ValueError(f"LocalMapConfig.cell_size must be > 0 metres; got {self.cell_size}")
+
+  @property
+  def centre(self) -> int:
+    """Row and column index a of the agent's cell."""
+    return self.size // 2
+
+
+def local_cell_centres(cfg: LocalMapConfig) -> tuple[np.ndarray, np.ndarray]:
+  """Agent-frame centres of the local cells: (forward [L, L], left [L, L]) float32 metres."""
+  idx = np.arange(cfg.size, dtype=np.float32)
+  off = (cfg.centre - idx) * np.float32(cfg.cell_size)
+  forward = np.broadcast_to(off[:, None], (cfg.size, cfg.size))
+  left = np.broadcast_to(off[None, :], (cfg.size, cfg.size))
+  return forward.astype(np.float32), left.astype(np.float32)
+
+
+def agent_to_cell(forward: jax.Array, left: jax.Array,
+                  cfg: LocalMapConfig) -> tuple[jax.Array, jax.Array]:
+  """Local (row, col) int32 of agent-frame points (metres), unclipped (may be out of range)."""
+  row = cfg.centre - jnp.floor(forward / cfg.cell_size + 0.5).astype(jnp.int32)
+  col = cfg.centre - jnp.floor(left / cfg.cell_size + 0.5).astype(jnp.int32)
+  return row, col
+
+
+def depth_to_points(depth: jax.Array, camera: CameraConfig) -> tuple[jax.Array, jax.Array]:
+  """Back-projects a z-depth image into the agent frame.
+
+  Args:
+    depth: [H, W] float32 z-depth, metres; 0 = no return.
+    camera: the camera; H, W must match.
+
+  Returns:
+    points: [H, W, 3] float32 (forward, left, up) metres, up measured from the floor.
+    valid: [H, W] bool, min_depth <= depth <= max_depth.
+  """
+  if depth.shape != (camera.height, camera.width):
+    raise ValueError(f"depth has shape {depth.shape} but the camera is "
+                     f"{camera.height}x{camera.width}: pass the matching CameraConfig")
+  xn, yn = camera.normalised_coords()
+  d = depth.astype(jnp.float32)
+  points = jnp.stack([d, -xn * d, camera.camera_height - yn * d], axis=-1)
+  valid = (d >= camera.min_depth) & (d <= camera.max_depth)
+  return points, valid
+
+
+def project_points(points: jax.Array, valid: jax.Array, cfg: LocalMapConfig) -> jax.Array:
+  """Bins agent-frame points into a local map with the module's labelling rule.
+
+  Args:
+    points: [..., 3] float32 (forward, left, up) metres, any leading shape (flattened).
+    valid: [...] bool, points to use.
+    cfg: local map geometry and thresholds.
+
+  Returns:
+    [L, L, 2] float32 in {0, 1}: channel 0 obstacle, channel 1 explored.
+  """
+  pts = points.reshape(-1, 3)
+  ok = valid.reshape(-1)
+  row, col = agent_to_cell(pts[:, 0], pts[:, 1], cfg)
+  height = pts[:, 2]
+  L = cfg.size
+  inside = (row >= 0) & (row < L) & (col >= 0) & (col < L)
+  usable = ok & inside & (height <= cfg.obstacle_max_height)
+  in_band = usable & (height >= cfg.obstacle_min_height)
+  # Unusable points go to a spare bin L*L that is sliced away: one scatter-add, no masking
+  # of indices inside the scatter (fast on GPU, exact on CPU).
+  flat = jnp.where(usable, row * L + col, L * L)
+  weights = jnp.stack([in_band, usable], axis=-1).astype(jnp.float32)
+  counts = jax.ops.segment_sum(weights, flat, num_segments=L * L + 1)[:-1]
+  counts = counts.reshape(L, L, 2)
+  obstacle = counts[..., 0] >= cfg.obstacle_min_points
+  explored = counts[..., 1] >= cfg.explored_min_points
+  return jnp.stack([obstacle, explored], axis=-1).astype(jnp.float32)
+
+
+def project_depth(depth: jax.Array, camera: CameraConfig = CameraConfig(),
+                  cfg: LocalMapConfig = LocalMapConfig()) -> jax.Array:
+  """Depth image [H, W] (z-depth metres, 0 = none) -> local map [L, L, 2] float32 in {0, 1}.
+
+  One agent; `jax.vmap(project_depth, in_axes=(0, None, None))` for a batch (the configs
+  are static Python objects: close over them or mark them static under jit).
+  """
+  points, valid = depth_to_points(depth, camera)
+  return project_points(points, valid, cfg)

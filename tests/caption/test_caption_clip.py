@@ -1,0 +1,116 @@
+"""CLIP: parity with transformers' PyTorch CLIPModel, ResNet tower shapes and training,
+retrieval recall."""
+import numpy as np
+import pytest
+import jax
+import jax.numpy as jnp
+from flax import nnx
+
+from jaxplore.caption import clip
+
+
+def _tiny_hf(tmp_path, eos):
+  torch = pytest.importorskip(
+      "torch", reason="torch (CPU) is needed only for the HF parity test: "
+      "pip install torch==2.13.0")
+  from transformers import CLIPConfig, CLIPModel
+
+  cfg = CLIPConfig(
+      text_config=dict(vocab_size=50, hidden_size=32, intermediate_size=64,
+                       num_hidden_layers=2, num_attention_heads=4,
+                       max_position_embeddings=16, eos_token_id=eos, bos_token_id=1,
+                       pad_token_id=0),
+      vision_config=dict(hidden_size=32, intermediate_size=64, num_hidden_layers=2,
+                         num_attention_heads=4, image_size=32, patch_size=8),
+      projection_dim=24)
+  torch.manual_seed(0)
+  hf = CLIPModel(cfg).eval()
+  # Non-trivial LayerNorm affine parameters, so a swapped scale/bias would show.
+  with torch.no_grad():
+    for name, p in hf.named_parameters():
+      if "norm" in name:
+        p.add_(0.1 * torch.randn_like(p))
+  hf.save_pretrained(str(tmp_path))
+  return torch, hf
+
+
+@pytest.mark.parametrize("eos", [49, 2])  # 2 = HF's legacy argmax pooling rule
+def test_hf_parity(tmp_path, eos):
+  torch, hf = _tiny_hf(tmp_path, eos)
+  model, cfg = clip.load_hf_clip(str(tmp_path))
+  assert cfg.text.pooling == ("argmax" if eos == 2 else "eos")
+  rng = np.random.default_rng(0)
+  x = rng.normal(size=(2, 32, 32, 3)).astype(np.float32)
+  ids = np.array([[1, 5, 7, 9, 49, 0, 0], [1, 3, 49, 0, 0, 0, 0]])
+  with torch.no_grad():
+    pix = torch.tensor(x.transpose(0, 3, 1, 2))
+    tids = torch.tensor(ids)
+    want_img = hf.get_image_features(pixel_values=pix).pooler_output.numpy()
+    want_txt = hf.get_text_features(input_ids=tids).pooler_output.numpy()
+    out = hf(input_ids=tids, pixel_values=pix)
+  np.testing.assert_allclose(model.encode_image(jnp.asarray(x)), want_img, atol=1e-4)
+  np.testing.assert_allclose(model.encode_text(jnp.asarray(ids)), want_txt, atol=1e-4)
+  img, txt, scale = model(jnp.asarray(x), jnp.asarray(ids))
+  np.testing.assert_allclose(scale * txt @ img.T, out.logits_per_text.numpy(), atol=1e-4)
+  grid = model.encode_image(jnp.asarray(x), return_grid=True).grid
+  assert grid.shape == (2, 16, 32)   # (32/8)² patches, [CLS] dropped
+
+
+def _toy_pairs(n=4, size=32):
+  """n distinct images, each paired with a distinct caption of 3 tokens."""
+  rng = np.random.default_rng(0)
+  images = rng.normal(size=(n, size, size, 3)).astype(np.float32)
+  ids = np.zeros((n, 6), np.int32)
+  ids[:, 0] = 1
+  ids[:, 1:4] = 4 + rng.permutation(40)[: n * 3].reshape(n, 3)
+  ids[:, 4] = 2
+  return jnp.asarray(images), jnp.asarray(ids)
+
+
+def test_resnet_shapes():
+  model = clip.make_clip(clip.tiny_config("resnet", image_size=32))
+  images, ids = _toy_pairs()
+  graphdef, state = nnx.split(model)
+
+  def run(state, images, ids):
+    m = nnx.merge(graphdef, state)
+    return m.encode_image(images, return_grid=True), m.encode_text(ids)
+
+  feats, txt = jax.eval_shape(run, state, images, ids)  # shapes only: no compile
+  # 32 px: stem /4 → 8, two strided stages → 2×2 map with width·4·4 = 128 channels.
+  assert feats.feature_map.shape == (4, 2, 2, 128)
+  assert feats.grid.shape == (4, 4, 128)
+  assert feats.embedding.shape == (4, 24) and txt.shape == (4, 24)
+
+
+@pytest.mark.parametrize("kind", ["resnet", "vit"])
+def test_train_step_lowers_loss_and_no_recompile(kind):
+  model = clip.make_clip(clip.tiny_config(kind, image_size=32))
+  tx = clip.make_clip_optimizer(lr=3e-3, weight_decay=0.0)
+  graphdef, params, rest, opt = clip.clip_train_state(model, tx)
+  images, ids = _toy_pairs()
+  losses = []
+  cache0 = clip.clip_train_step._cache_size()
+  for _ in range(12):
+    params, rest, opt, m = clip.clip_train_step(graphdef, tx, params, rest, opt, images, ids)
+    losses.append(float(m["loss"]))
+  assert clip.clip_train_step._cache_size() == cache0 + 1   # compiled once, reused
+  assert losses[-1] < 0.5 * losses[0], losses
+  if kind == "vit":  # (the ResNet's BatchNorm running averages lag after 12 steps)
+    img, txt = clip.embed(graphdef, nnx.merge_state(params, rest), images, ids)
+    rec = clip.retrieval_recall(np.asarray(img), np.asarray(txt))
+    assert rec["i2t_R@1"] == 1.0 and rec["t2i_R@1"] == 1.0
+
+
+def test_retrieval_recall_hand():
+  img = np.eye(3)
+  # caption 0 → image 0 exactly; caption 1 closest to image 2; caption 2 → image 2.
+  txt = np.array([[1, 0, 0], [0, 0.4, 0.6], [0, 0, 1.0]])
+  r = clip.retrieval_recall(img, txt, ks=(1, 2))
+  assert r["t2i_R@1"] == pytest.approx(2 / 3) and r["t2i_R@2"] == 1.0
+  # image 1's best caption is caption 1? sims of image 1: [0, .4, 0] → yes.
+  assert r["i2t_R@1"] == 1.0
+  # With 2 captions per image, an image is retrieved if any of its captions ranks top k.
+  r2 = clip.retrieval_recall(np.eye(2), np.array([[0, 1.0], [1.0, 0], [0.1, 0.9]]),
+                             ks=(1,), txt_to_img=np.array([0, 1, 1]))
+  assert r2["i2t_R@1"] == 0.0 and r2["t2i_R@1"] == 0.0

@@ -1,0 +1,81 @@
+"""Caption metrics equal direct pycocoevalcap calls; CIDEr-D reimplementation; CLIP-S; Java."""
+import numpy as np
+import pytest
+
+from jaxplore.caption import cider
+from jaxplore.eval import caption_metrics as cm
+
+REFS = {
+    1: ["A red sofa in a living room.", "a living room with a red sofa",
+        "The sofa is next to a lamp"],
+    2: ["a kitchen with a white table", "A white table in the kitchen, with chairs."],
+    3: ["a bed in a bedroom", "a bedroom with a large bed near the window"],
+}
+CANDS = {1: "a red sofa in the living room", 2: "a kitchen with a table",
+         3: "a large bed in a room"}
+
+
+@pytest.fixture(scope="module")
+def scorer():
+  s = cm.CaptionScorer()
+  yield s
+  s.close()
+
+
+def test_equals_pycocoevalcap(scorer):
+  from pycocoevalcap.bleu.bleu import Bleu
+  from pycocoevalcap.cider.cider import Cider
+  from pycocoevalcap.rouge.rouge import Rouge
+
+  out = scorer.score(REFS, CANDS)
+  gts = cm.ptb_tokenize(REFS)
+  res = cm.ptb_tokenize({k: [v] for k, v in CANDS.items()})
+  bleu, _ = Bleu(4).compute_score(gts, res, verbose=0)
+  for i in range(4):
+    assert out[f"BLEU-{i + 1}"] == pytest.approx(bleu[i], abs=1e-12)
+  assert out["ROUGE-L"] == pytest.approx(Rouge().compute_score(gts, res)[0], abs=1e-12)
+  assert out["CIDEr-D"] == pytest.approx(Cider().compute_score(gts, res)[0], abs=1e-12)
+  # METEOR from the same reused JVM, called directly.
+  assert out["METEOR"] == pytest.approx(scorer._meteor_scorer().compute_score(gts, res)[0])
+  assert 0.0 < out["METEOR"] < 1.0
+  assert out["SPICE"] is None and "CoreNLP" in out["SPICE_reason"]
+  # A perfect candidate scores BLEU-1 = 1.
+  perfect = scorer.score({1: REFS[1]}, {1: REFS[1][1]})
+  assert perfect["BLEU-1"] == pytest.approx(1.0)
+
+
+def test_fast_cider_equals_pycocoevalcap():
+  from pycocoevalcap.cider.cider import Cider
+
+  rng = np.random.default_rng(0)
+  words = "a the red sofa bed kitchen table with in on of two chairs lamp room".split()
+  gts, res = {}, {}
+  for k in range(12):
+    gts[k] = [" ".join(rng.choice(words, rng.integers(3, 10))) for _ in range(5)]
+    res[k] = [" ".join(rng.choice(words, rng.integers(1, 12)))]
+  res[0] = [gts[0][0]]  # an exact match exercises the clipping
+  want_mean, want = Cider().compute_score(gts, res)
+  got_mean, got = cider.corpus_cider_d(gts, res)
+  np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-12)
+  assert got_mean == pytest.approx(want_mean)
+  # Token-id sequences give the same scores as strings.
+  vocab = {w: i for i, w in enumerate(words)}
+  ids = {k: [[vocab[w] for w in r.split()] for r in v] for k, v in gts.items()}
+  sc = cider.CiderD(ids)
+  got_ids = sc.batch_scores(list(ids), [[vocab[w] for w in res[k][0].split()] for k in ids])
+  np.testing.assert_allclose(got_ids, want, rtol=1e-10)
+
+
+def test_clip_s_hand_values():
+  img = np.array([[1.0, 0.0], [1.0, 0.0], [3.0, 4.0]])
+  txt = np.array([[2.0, 0.0], [-1.0, 0.0], [4.0, 3.0]])
+  # cos = 1, -1 (clipped to 0), 24/25.
+  np.testing.assert_allclose(cm.clip_s_from_embeddings(img, txt), [2.5, 0.0, 2.5 * 0.96])
+
+
+def test_missing_java_is_a_clear_error(monkeypatch, tmp_path):
+  monkeypatch.setenv("PATH", str(tmp_path))
+  with pytest.raises(cm.JavaNotFoundError, match="apt-get install default-jre-headless"):
+    cm.CaptionScorer()
+  with pytest.raises(cm.JavaNotFoundError):
+    cm.ptb_tokenize({1: ["a cat"]})

@@ -1,0 +1,96 @@
+"""Pose algebra (Eq. 1), the pose estimator's warp and composition, pose errors."""
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from flax import nnx
+
+from jaxplore.mapping import geometry, pose, projection, registration
+
+
+def test_compose_relative_inverse():
+  k1, k2 = jax.random.split(jax.random.key(0))
+  a = jax.random.uniform(k1, (16, 3), minval=-3.0, maxval=3.0)
+  b = jax.random.uniform(k2, (16, 3), minval=-3.0, maxval=3.0)
+  d = geometry.relative(a, b)
+  np.testing.assert_allclose(geometry.compose(a, d)[:, :2], b[:, :2], atol=1e-5)
+  np.testing.assert_allclose(geometry.wrap_angle(geometry.compose(a, d)[:, 2] - b[:, 2]), 0.0,
+                             atol=1e-5)
+
+
+def test_eq1_hand_sequence():
+  # Forward 1 m, turn left 90°, forward 1 m, turn left 90°, forward 0.5 m, turn right 45°.
+  q = math.pi / 2
+  deltas = jnp.array([[1, 0, 0], [0, 0, q], [1, 0, 0], [0, 0, q], [0.5, 0, 0],
+                      [0, 0, -q / 2]], jnp.float32)
+  poses = np.asarray(pose.integrate(deltas))
+  expected = np.array([[1, 0, 0], [1, 0, q], [1, 1, q], [1, 1, -math.pi], [0.5, 1, -math.pi],
+                       [0.5, 1, 3 * math.pi / 4]], np.float32)
+  np.testing.assert_allclose(poses[:, :2], expected[:, :2], atol=1e-6)
+  np.testing.assert_allclose(geometry.wrap_angle(poses[:, 2] - expected[:, 2]), 0, atol=1e-6)
+  # A sideways-in-the-agent-frame delta moves along the rotated axis.
+  p = geometry.compose(jnp.array([2.0, 3.0, q]), jnp.array([0.25, 0.1, 0.0]))
+  np.testing.assert_allclose(p, [2.0 - 0.1, 3.25, q], atol=1e-6)
+
+
+def test_world_map_pose_frame():
+  start = jnp.array([4.0, 2.0, math.pi / 2])
+  np.testing.assert_allclose(geometry.world_to_map_pose(start, start), [0, 0, 0], atol=1e-6)
+  # 1 m along +y (the start heading) is 1 m "forward" = map +x.
+  p = geometry.world_to_map_pose(jnp.array([4.0, 3.0, math.pi / 2]), start)
+  np.testing.assert_allclose(p, [1, 0, 0], atol=1e-6)
+  np.testing.assert_allclose(geometry.map_to_world_pose(p, start), [4, 3, math.pi / 2],
+                             atol=1e-6)
+
+
+def test_warp_prev_local_into_new_frame():
+  cfg = projection.LocalMapConfig(size=11)   # a = 5
+  prev = np.zeros((11, 11, 2), np.float32)
+  prev[5 - 4, 5] = 1.0                        # 4 cells (0.2 m) ahead at t-1
+  # Moving forward 2 cells: it is 2 cells ahead now.
+  w = np.asarray(registration.warp_local_to_frame(prev, jnp.array([0.1, 0.0, 0.0]), cfg))
+  expected = np.zeros_like(prev)
+  expected[5 - 2, 5] = 1.0
+  np.testing.assert_array_equal(w, expected)
+  # Turning 90° left in place: what was ahead is now on the right (column a + 4), exactly.
+  w = np.asarray(registration.warp_local_to_frame(prev, jnp.array([0.0, 0.0, math.pi / 2]),
+                                                  cfg))
+  expected = np.zeros_like(prev)
+  expected[5, 5 + 4] = 1.0
+  np.testing.assert_array_equal(w, expected)
+
+
+def test_untrained_estimator_returns_sensor_delta_and_composes():
+  cfg = pose.PoseConfig(width=0.125, hidden=16, local=projection.LocalMapConfig(size=11))
+  net = pose.PoseEstimator(cfg, rngs=nnx.Rngs(0))
+  graphdef, params = nnx.split(net, nnx.Param)
+  key = jax.random.key(1)
+  prev = jax.random.uniform(key, (3, 11, 11, 2))
+  cur = jax.random.uniform(jax.random.fold_in(key, 1), (3, 11, 11, 2))
+  sensor = jnp.array([[0.25, 0.0, 0.0], [0.0, 0.0, 0.17], [0.0, 0.0, -0.17]])
+
+  @jax.jit
+  def run(params, prev, cur, sensor):
+    return nnx.merge(graphdef, params)(prev, cur, sensor)
+
+  delta = run(params, prev, cur, sensor)
+  np.testing.assert_allclose(delta, sensor, atol=1e-7)
+  single = nnx.merge(graphdef, params)(prev[0], cur[0], sensor[0])
+  assert single.shape == (3,)
+  poses = pose.integrate(delta)
+  np.testing.assert_allclose(poses[-1], [0.25, 0.0, 0.0], atol=1e-6)
+
+
+def test_pose_loss_and_errors():
+  pred = jnp.array([[0.05, 0.0, math.radians(2.0)], [0.0, 0.1, 0.0]])
+  true = jnp.zeros((2, 3))
+  # Row 0: 1 cell + 2 degrees = 3; row 1: 2 cells = 2.
+  np.testing.assert_allclose(pose.pose_loss(pred, true), 2.5, rtol=1e-5)
+  np.testing.assert_allclose(pose.pose_loss(pred, true, valid=jnp.array([0.0, 1.0])), 2.0,
+                             rtol=1e-5)
+  np.testing.assert_allclose(pose.translation_error(jnp.array([3.0, 4.0, 0.0]),
+                                                    jnp.zeros(3)), 5.0)
+  np.testing.assert_allclose(
+      pose.rotation_error(jnp.array([0, 0, math.radians(170)]),
+                          jnp.array([0, 0, math.radians(-170)])), 20.0, rtol=1e-4)

@@ -1,0 +1,171 @@
+"""Registration into the global map, fusion rule, storage, and ground-truth maps."""
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxplore.mapping import geometry, projection, registration as reg
+
+LOCAL = projection.LocalMapConfig(size=5)       # a = 2
+G32 = reg.GlobalMapConfig(size=21, storage="float32")   # c = 10
+C = G32.centre
+
+
+def _register(local, pose, gcfg=G32, lcfg=LOCAL, global_map=None):
+  if global_map is None:
+    global_map = reg.init_global_map(gcfg)
+  f = jax.jit(reg.register_local_map, static_argnums=(3, 4))
+  return np.asarray(f(global_map, jnp.asarray(local), jnp.asarray(pose, jnp.float32), lcfg,
+                      gcfg))
+
+
+def test_known_cell_lands_where_computed_by_hand():
+  local = np.zeros((5, 5, 2), np.float32)
+  local[0, 2] = 1.0      # 2 cells ahead
+  local[2, 0] = [0.0, 1.0]  # 2 cells left, explored free
+  x, y = 0.10, 0.05      # agent on global cell (row c + 1, col c + 2)
+  cases = {
+      0.0: ((C + 1, C + 4), (C + 3, C + 2)),          # ahead = +x, left = +y
+      math.pi / 2: ((C + 3, C + 2), (C + 1, C + 0)),  # ahead = +y, left = -x
+      math.pi: ((C + 1, C + 0), (C - 1, C + 2)),      # ahead = -x, left = -y
+      -math.pi / 2: ((C - 1, C + 2), (C + 1, C + 4)),
+  }
+  for yaw, (ahead, left) in cases.items():
+    m = _register(local, [x, y, yaw])
+    expected = np.zeros_like(m)
+    expected[ahead] = [1.0, 1.0]
+    expected[left] = [0.0, 1.0]
+    np.testing.assert_array_equal(m, expected, err_msg=f"yaw={yaw}")
+
+
+def test_rotation_by_90_degrees_is_exact():
+  lcfg = projection.LocalMapConfig(size=11)
+  gcfg = reg.GlobalMapConfig(size=41, storage="float32")
+  a, c = lcfg.centre, gcfg.centre
+  rng = np.random.default_rng(0)
+  local = np.stack([rng.random((11, 11)), np.ones((11, 11))], -1).astype(np.float32)
+  for k in range(4):
+    yaw = k * math.pi / 2
+    m = _register(local, [0.0, 0.0, yaw], gcfg, lcfg)
+    cos, sin = round(math.cos(yaw)), round(math.sin(yaw))
+    expected = np.zeros_like(m)
+    for r in range(11):
+      for col in range(11):
+        f, l = a - r, a - col               # cells ahead / to the left
+        X, Y = cos * f - sin * l, sin * f + cos * l
+        expected[c + Y, c + X] = local[r, col]
+    np.testing.assert_array_equal(m, expected, err_msg=f"k={k}")
+  # The yaw = pi/2 case is a plain vertical flip of the local map.
+  m = _register(local, [0.0, 0.0, math.pi / 2], gcfg, lcfg)
+  np.testing.assert_array_equal(m[c - a:c + a + 1, c - a:c + a + 1], local[::-1])
+
+
+def test_half_cell_translation_blends_bilinearly():
+  local = np.zeros((5, 5, 2), np.float32)
+  local[..., 1] = 1.0
+  local[1, 2, 0] = 1.0   # one obstacle 1 cell ahead
+  m = _register(local, [0.025, 0.0, 0.0])   # half a cell along +x
+  # The obstacle centre is at x = 0.075 m: halfway between global columns c+1 and c+2.
+  np.testing.assert_allclose(m[C, C + 1, 0], 0.5, atol=1e-6)
+  np.testing.assert_allclose(m[C, C + 2, 0], 0.5, atol=1e-6)
+  assert m[C, C + 3, 0] == 0.0 and m[C + 1, C + 1, 0] == 0.0
+
+
+def test_window_only_update_and_nan_pose():
+  gcfg = reg.GlobalMapConfig(size=41)   # uint8 storage
+  lcfg = projection.LocalMapConfig(size=11)
+  rng = np.random.default_rng(1)
+  g0 = jnp.asarray(rng.integers(0, 256, (41, 41, 2), dtype=np.uint8))
+  local = np.ones((11, 11, 2), np.float32)
+  pose = jnp.array([0.3, -0.2, 0.7])
+  g1 = _register(local, pose, gcfg, lcfg, g0)
+  w = reg.window_size(lcfg)
+  r0, c0 = np.asarray(reg.window_start(pose, lcfg, gcfg))
+  outside = np.ones((41, 41), bool)
+  outside[r0:r0 + w, c0:c0 + w] = False
+  np.testing.assert_array_equal(g1[outside], np.asarray(g0)[outside])
+  assert (g1[~outside] != np.asarray(g0)[~outside]).any()
+  g2 = _register(local, [np.nan, 0.0, 0.0], gcfg, lcfg, g0)
+  np.testing.assert_array_equal(g2, np.asarray(g0))
+
+
+def test_window_clipped_at_the_map_edge():
+  local = np.zeros((5, 5, 2), np.float32)
+  local[0, 2] = 1.0
+  m = _register(local, [0.35, 0.0, 0.0])   # agent at column c + 7; cell ahead at c + 9
+  expected = np.zeros_like(m)
+  expected[C, C + 9] = 1.0
+  np.testing.assert_array_equal(m, expected)
+  m = _register(local, [0.45, 0.0, 0.0])   # the cell ahead (c + 11) is off the map: dropped
+  assert m.sum() == 0
+
+
+def test_fusion_rule_and_uint8_storage():
+  gcfg = reg.GlobalMapConfig(size=21)
+  stored = jnp.array([[0.4, 1.0], [0.4, 1.0], [0.0, 0.0], [0.3, 0.2]])
+  new = jnp.array([[1.0, 1.0], [1.0, 0.5], [0.8, 0.9], [1.0, 0.6]])
+  out = np.asarray(reg.fuse(stored, new, gcfg))
+  np.testing.assert_allclose(out[0], [0.9 * 0.4 + 0.1, 1.0], atol=1e-6)   # moving average
+  np.testing.assert_allclose(out[1], [0.4, 1.0])                         # not explored: kept
+  np.testing.assert_allclose(out[2], [0.8, 0.9])                         # unfilled: copied
+  np.testing.assert_allclose(out[3], [0.9 * 0.3 + 0.1, 0.9 * 0.2 + 0.06], atol=1e-6)
+  enc = reg.encode_map(jnp.array([0.0, 0.5, 1.0, 2.0, np.nan]), "uint8")
+  np.testing.assert_array_equal(enc, [0, 128, 255, 255, 0])
+  assert reg.global_map_bytes(reg.GlobalMapConfig(size=961)) == 961 * 961 * 2
+  assert reg.global_map_bytes(reg.GlobalMapConfig(size=2001, storage="bfloat16")) == \
+      2001 * 2001 * 4
+  assert reg.window_size(projection.LocalMapConfig()) == 147
+
+
+def _toy_occupancy():
+  occ = np.zeros((20, 20), np.uint8)
+  occ[2:18, 2:18] = 1           # inside
+  occ[2:18, 2] = 2              # west wall (x in [0.10, 0.15))
+  occ[10, 12] = 2               # a pillar at x in [0.60, 0.65), y in [0.50, 0.55)
+  return occ
+
+
+def test_crop_gt_local_map():
+  occ = _toy_occupancy()
+  cfg = projection.LocalMapConfig(size=11)   # a = 5
+  # Agent at the centre of GT cell (10, 8), facing +x: the pillar is 4 cells ahead.
+  pose = jnp.array([8.5 * 0.05, 10.5 * 0.05, 0.0])
+  gt, mask = reg.crop_gt_local_map(jnp.asarray(occ), pose, cfg)
+  gt, mask = np.asarray(gt), np.asarray(mask)
+  assert gt[5 - 4, 5, 0] == 1.0
+  # Local (r, col) <-> GT (10 + (5 - col), 8 + (5 - r)) for yaw 0.
+  for r in range(11):
+    for col in range(11):
+      code = occ[10 + 5 - col, 8 + 5 - r]
+      assert gt[r, col, 0] == (code == 2) and gt[r, col, 1] == (code != 0)
+  np.testing.assert_array_equal(mask, gt[..., 1])
+  # Facing +y: the pillar is 4 cells to the right, the west wall 6 cells left (off the map).
+  gt, _ = reg.crop_gt_local_map(jnp.asarray(occ), pose.at[2].set(math.pi / 2), cfg)
+  assert gt[5, 5 + 4, 0] == 1.0 and gt[..., 0].sum() == 1.0
+
+
+def test_gt_to_global_and_registration_agree():
+  occ = jnp.asarray(_toy_occupancy())
+  gcfg = reg.GlobalMapConfig(size=41, storage="float32")
+  lcfg = projection.LocalMapConfig(size=11)
+  start = jnp.array([8.5 * 0.05, 10.5 * 0.05, math.pi / 2])
+  gmap = np.asarray(reg.gt_occupancy_to_global(occ, start, gcfg))
+  c = gcfg.centre
+  # Map +x = world +y (start heading), map +y = world -x.
+  for di in range(-5, 6):
+    for dj in range(-5, 6):
+      assert gmap[c + di, c + dj] == np.asarray(occ)[10 + dj, 8 - di]
+  # Registering the GT local map seen from a true pose reproduces the GT global map there.
+  world_pose = jnp.array([6.5 * 0.05, 9.5 * 0.05, math.pi])
+  gt_local, _ = reg.crop_gt_local_map(occ, world_pose, lcfg)
+  map_pose = geometry.world_to_map_pose(world_pose, start)
+  m = _register(gt_local, map_pose, gcfg, lcfg)
+  seen = m[..., 1] > 0.5
+  assert seen.sum() > 50
+  np.testing.assert_array_equal(m[..., 0][seen], (gmap == 2)[seen])
+  # World offset (-2, -1) cells rotated into the map frame (by -90°) is (-1, +2): the agent
+  # sits on global cell (c + 2, c - 1) and sees the 11 x 11 square around it.
+  rows, cols = np.meshgrid(np.arange(41), np.arange(41), indexing="ij")
+  square = (np.abs(rows - (c + 2)) <= 5) & (np.abs(cols - (c - 1)) <= 5)
+  np.testing.assert_array_equal(seen, (gmap != 0) & square)

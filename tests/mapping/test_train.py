@@ -1,0 +1,73 @@
+"""A few joint training steps of a tiny mapper + pose estimator on CPU."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxplore.mapping import mapper, pose, projection, train
+
+CAM = projection.CameraConfig(height=32, width=32)
+LOCAL = projection.LocalMapConfig(size=21)
+
+
+def _batch(b=4):
+  rng = np.random.default_rng(0)
+  depth = rng.uniform(0.5, 3.0, (b, 32, 32)).astype(np.float32)
+  proj = np.stack([np.asarray(projection.project_depth(d, CAM, LOCAL)) for d in depth])
+  gt = np.zeros((b, 21, 21, 2), np.float32)
+  gt[:, :, :, 1] = 1.0
+  gt[:, 3:6, :, 0] = 1.0         # a wall band ahead: an easy anticipation target
+  return {
+      "rgb": rng.integers(0, 256, (b, 32, 32, 3), dtype=np.uint8),
+      "depth": depth,
+      "gt_local": gt,
+      "gt_mask": np.ones((b, 21, 21), np.float32),
+      "prev_local": proj,
+      "sensor_delta": np.tile(np.array([[0.25, 0.0, 0.0]], np.float32), (b, 1)),
+      "true_delta": np.tile(np.array([[0.22, 0.02, 0.03]], np.float32), (b, 1)),
+      "pose_valid": np.ones((b,), np.float32),
+  }
+
+
+def test_mapper_shapes_and_unbatched_call():
+  from flax import nnx
+  cfg = mapper.MapperConfig(width=0.125, unet_channels=(32, 64, 128), camera=CAM,
+                            local=LOCAL)
+  assert cfg.padded_size == 24
+  net = mapper.Mapper(cfg, rngs=nnx.Rngs(0))
+  b = _batch(2)
+  logits = net(jnp.asarray(b["rgb"]), jnp.asarray(b["depth"]))
+  assert logits.shape == (2, 21, 21, 2) and logits.dtype == jnp.float32
+  np.testing.assert_allclose(net(b["rgb"][0], b["depth"][0]), logits[0], atol=1e-5)
+
+
+def test_mapper_loss_hand_value():
+  logits = jnp.zeros((1, 2, 2, 2))
+  gt = jnp.zeros((1, 2, 2, 2))
+  mask = jnp.array([[[1.0, 0.0], [0.0, 0.0]]])
+  loss, aux = mapper.mapper_loss(logits, gt, mask)
+  np.testing.assert_allclose(aux["occ_bce"], np.log(2), rtol=1e-6)
+  np.testing.assert_allclose(loss, 2 * np.log(2), rtol=1e-6)
+
+
+def test_joint_training_lowers_loss_without_recompiling():
+  mcfg = mapper.MapperConfig(width=0.125, unet_channels=(32, 64, 128), camera=CAM,
+                             local=LOCAL)
+  pcfg = pose.PoseConfig(width=0.25, hidden=32, local=LOCAL)
+  models, state = train.create(jax.random.key(0), mcfg, pcfg)
+  step = train.make_train_step(models)
+  batch = jax.tree.map(jnp.asarray, _batch())
+  losses, pose_losses = [], []
+  for _ in range(12):
+    state, m = step(state, batch)
+    assert np.isfinite(float(m["loss"]))
+    losses.append(float(m["mapper/loss"]))
+    pose_losses.append(float(m["pose/loss"]))
+  assert int(state.step) == 12
+  assert losses[-1] < 0.7 * losses[0], losses
+  assert pose_losses[-1] < pose_losses[0], pose_losses
+  assert step._cache_size() == 1
+  map_fn, pose_fn = train.make_apply(models)
+  probs = jax.jit(map_fn)(state.params["mapper"], batch["rgb"], batch["depth"])
+  assert probs.shape == (4, 21, 21, 2)
+  delta = pose_fn(state.params["pose"], batch["prev_local"], probs, batch["sensor_delta"])
+  assert delta.shape == (4, 3)
