@@ -237,6 +237,22 @@ def init_mapper(key: jax.Array, cfg: MapperConfig) -> tuple[nnx.GraphDef, nnx.St
   Returns the static graph definition and the nnx.Param state; use them functionally:
   `nnx.merge(graphdef, params)(rgb, depth)` inside a jitted function.
   """
-  graphdef = nnx.graphdef(nnx.eval_shape(lambda: Mapper(cfg, rngs=nnx.Rngs(0))))
-  params = jax.jit(lambda k: nnx.split(Mapper(cfg, rngs=nnx.Rngs(k)), nnx.Param)[1])(key)
-  return graphdef, params
+  return init_functional(lambda rngs: Mapper(cfg, rngs=rngs), key)
+
+
+def init_functional(build, key: jax.Array) -> tuple[nnx.GraphDef, nnx.State]:
+  """(graphdef, params) of the module `build(rngs)`, its parameters drawn under jit.
+
+  The draws use an RBG key made from `key`'s bits: XLA compiles RngBitGenerator once, where
+  threefry is compiled per parameter shape (35 s vs 4 s for a tiny mapper on 2 CPU cores).
+  Same key, same backend -> same parameters.
+  """
+  graphdef = nnx.graphdef(nnx.eval_shape(lambda: build(nnx.Rngs(0))))
+
+  @jax.jit
+  def init(key):
+    bits = jax.random.bits(key, (4,), jnp.uint32)  # typed or raw uint32[2] keys alike
+    rbg = jax.random.wrap_key_data(bits, impl="rbg")
+    return nnx.split(build(nnx.Rngs(rbg)), nnx.Param)[1]
+
+  return graphdef, init(key)

@@ -24,7 +24,7 @@ import jax.numpy as jnp
 from flax import nnx
 
 from jaxplore.mapping import geometry
-from jaxplore.mapping.mapper import ConvNormAct
+from jaxplore.mapping.mapper import ConvNormAct, init_functional
 from jaxplore.mapping.projection import LocalMapConfig
 from jaxplore.mapping.registration import warp_local_to_frame
 
@@ -151,7 +151,4 @@ def rotation_error(pred: jax.Array, true: jax.Array) -> jax.Array:
 
 def init_pose_estimator(key: jax.Array, cfg: PoseConfig) -> tuple[nnx.GraphDef, nnx.State]:
   """Builds the PoseEstimator under jit; returns (graphdef, nnx.Param state)."""
-  graphdef = nnx.graphdef(nnx.eval_shape(lambda: PoseEstimator(cfg, rngs=nnx.Rngs(0))))
-  params = jax.jit(
-      lambda k: nnx.split(PoseEstimator(cfg, rngs=nnx.Rngs(k)), nnx.Param)[1])(key)
-  return graphdef, params
+  return init_functional(lambda rngs: PoseEstimator(cfg, rngs=rngs), key)

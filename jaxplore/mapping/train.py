@@ -130,7 +130,7 @@ def make_train_step(models: Models, cfg: TrainConfig = TrainConfig()
     grads, metrics = jax.grad(loss_fn, has_aux=True)(state.params, models, batch, cfg)
     updates, opt_state = tx.update(grads, state.opt_state, state.params)
     params = optax.apply_updates(state.params, updates)
-    metrics["grad_norm"] = optax.global_norm(grads)
+    metrics["grad_norm"] = optax.tree.norm(grads)
     return TrainState(step=state.step + 1, params=params, opt_state=opt_state), metrics
 
   return jax.jit(train_step, donate_argnums=0)

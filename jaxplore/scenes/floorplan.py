@@ -157,8 +157,11 @@ def _room_types(rng, areas: np.ndarray) -> list[str]:
   names = base[:m]
   extra_names = [e[0] for e in _EXTRA]
   p = np.array([e[1] for e in _EXTRA])
+  cap = {"kitchen": 1 + m // 10, "living room": 1 + m // 6, "dining room": 1 + m // 10}
   while len(names) < m:
-    names.append(extra_names[rng.choice(len(p), p=p / p.sum())])
+    t = extra_names[rng.choice(len(p), p=p / p.sum())]
+    if names.count(t) < cap.get(t, m):  # one kitchen per household, not three
+      names.append(t)
   key = [_SIZE_RANK[t] + rng.uniform(0, 1.2) for t in names]
   names = [names[k] for k in np.argsort(key)]
   out = [""] * m

@@ -156,7 +156,7 @@ def render(scene: types.Scene, pose: jax.Array, camera: CameraConfig = CameraCon
   radial = radial / jnp.maximum(jnp.linalg.norm(radial, axis=-1, keepdims=True), 1e-6)
   cyl_n = jnp.where(c_entry_z[..., None], z_normal,
                     jnp.concatenate([radial, jnp.zeros_like(radial[..., :1])], -1))
-  plane_n = -z_normal  # floor faces up, ceiling down: the opposite of the ray's vertical sign
+  plane_n = z_normal  # floor faces up (rays going down), ceiling down (rays going up)
 
   is_floor = (kind == 2) & (slope[:, None] < 0.0)
   # Floor albedo: a per-room tint and a faint tile checker, looked up at the hit point.

@@ -63,8 +63,7 @@ def test_warp_prev_local_into_new_frame():
 
 def test_untrained_estimator_returns_sensor_delta_and_composes():
   cfg = pose.PoseConfig(width=0.125, hidden=16, local=projection.LocalMapConfig(size=11))
-  net = pose.PoseEstimator(cfg, rngs=nnx.Rngs(0))
-  graphdef, params = nnx.split(net, nnx.Param)
+  graphdef, params = pose.init_pose_estimator(jax.random.key(0), cfg)
   key = jax.random.key(1)
   prev = jax.random.uniform(key, (3, 11, 11, 2))
   cur = jax.random.uniform(jax.random.fold_in(key, 1), (3, 11, 11, 2))
@@ -76,7 +75,7 @@ def test_untrained_estimator_returns_sensor_delta_and_composes():
 
   delta = run(params, prev, cur, sensor)
   np.testing.assert_allclose(delta, sensor, atol=1e-7)
-  single = nnx.merge(graphdef, params)(prev[0], cur[0], sensor[0])
+  single = run(params, prev[0], cur[0], sensor[0])
   assert single.shape == (3,)
   poses = pose.integrate(delta)
   np.testing.assert_allclose(poses[-1], [0.25, 0.0, 0.0], atol=1e-6)

@@ -1,0 +1,216 @@
+"""`jaxplore bench env`: env-steps/s of physics only, rendering only and the full step.
+
+Each measurement compiles first (timed apart), then runs `--steps` steps inside one jitted
+`lax.scan` and blocks on the result. Peers (`--peers`), on the same apartments, actions and
+substeps: MuJoCo C physics through `mujoco.rollout` on all cores (open-loop wheel commands of
+the same magnitude: the same contact work per substep), and MuJoCo's OpenGL renderer
+(`mujoco.Renderer`) for the same 128x128 camera, RGB + depth + segmentation.
+"""
+from __future__ import annotations
+
+import csv
+import datetime
+import functools
+import json
+import os
+import subprocess
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxplore.scenes import generate
+from jaxplore.sim import mjcf
+from jaxplore.sim.env import EnvConfig, LocoBotEnv, NoiseConfig
+from jaxplore.sim.render import render
+
+DISTINCT_SCENES = 16  # distinct apartments, tiled over the batch
+
+
+def _commit() -> str:
+  try:
+    return subprocess.check_output(["git", "rev-parse", "--short", "HEAD"], text=True,
+                                   stderr=subprocess.DEVNULL).strip()
+  except Exception:
+    return os.environ.get("JAXPLORE_COMMIT", "unknown")
+
+
+def _scenes(family: str, batch: int):
+  n = min(batch, DISTINCT_SCENES)
+  base = generate.generate_batch(family, "val", list(range(n)))
+  return jax.tree.map(lambda x: np.resize(x, (batch,) + x.shape[1:]), base), base
+
+
+def _bytes(tree) -> int:
+  return int(sum(np.prod(x.shape) * x.dtype.itemsize for x in jax.tree.leaves(tree)))
+
+
+def _time(fn, *args):
+  t = time.perf_counter()
+  compiled = fn.lower(*args).compile()
+  compile_s = time.perf_counter() - t
+  jax.block_until_ready(compiled(*args))  # warm-up (allocations)
+  t = time.perf_counter()
+  jax.block_until_ready(compiled(*args))
+  run_s = time.perf_counter() - t
+  mem = compiled.memory_analysis()
+  temp = getattr(mem, "temp_size_in_bytes", 0) if mem is not None else 0
+  return compile_s, run_s, temp
+
+
+def measure_jax(family: str, batch: int, steps: int, config: EnvConfig = EnvConfig()):
+  """Rows for physics-only, render-only and full-step throughput at one batch size."""
+  env = LocoBotEnv(config)
+  scenes, _ = _scenes(family, batch)
+  scenes = jax.device_put(scenes)
+  keys = jax.random.split(jax.random.PRNGKey(0), batch)
+  state = jax.jit(jax.vmap(env.reset))(keys, scenes)
+  jax.block_until_ready(state)
+  state_bytes = _bytes(state) // batch
+
+  def rollout(step_fn, state, key):
+    def body(s, k):
+      a = jax.random.randint(k, (batch,), 0, 3)
+      return step_fn(s, a), ()
+    s, _ = jax.lax.scan(body, state, jax.random.split(key, steps))
+    return s.pose
+
+  def render_only(scenes, poses, key):
+    def body(p, k):
+      p = p + jax.random.normal(k, p.shape) * jnp.array([0.0, 0.0, 0.1])
+      out = jax.vmap(functools.partial(render, camera=config.camera))(scenes, p)
+      return p, out["depth"][:, 0, 0]
+    _, d = jax.lax.scan(body, poses, jax.random.split(key, steps))
+    return d
+
+  key = jax.random.PRNGKey(1)
+  device = jax.devices()[0].device_kind
+  rows = []
+  for mode, fn, args in [
+      ("physics", jax.jit(functools.partial(rollout, jax.vmap(env.move))), (state, key)),
+      ("render", jax.jit(render_only), (scenes, state.pose, key)),
+      ("full", jax.jit(functools.partial(rollout, jax.vmap(env.step))), (state, key))]:
+    compile_s, run_s, temp = _time(fn, *args)
+    rows.append(dict(impl="jax", mode=mode, family=family, batch=batch, steps=steps,
+                     env_steps_per_s=batch * steps / run_s, compile_s=compile_s,
+                     bytes_per_env=state_bytes + temp // batch, device=device))
+  return rows
+
+
+def measure_rollout_peer(family: str, batch: int, steps: int, config: EnvConfig, threads: int):
+  """MuJoCo C physics (mujoco.rollout, `threads` threads) for the same apartments."""
+  import mujoco
+  from mujoco import rollout
+  _, base = _scenes(family, batch)
+  models = []
+  for i in range(min(batch, DISTINCT_SCENES)):
+    scene = jax.tree.map(lambda x: x[i], base)
+    xml = mjcf.apartment_xml(scene, render_geoms=False, robot=config.robot_kwargs())
+    models.append(mujoco.MjModel.from_xml_string(xml))
+  models = [models[i % len(models)] for i in range(batch)]
+  nstate = mujoco.mj_stateSize(models[0], mujoco.mjtState.mjSTATE_FULLPHYSICS)
+  init = np.zeros((batch, nstate))
+  for i in range(batch):
+    d = mujoco.MjData(models[i])
+    d.qpos[:] = base.start_pose[i % len(base.start_pose)][0]
+    mujoco.mj_getState(models[i], d, init[i], mujoco.mjtState.mjSTATE_FULLPHYSICS)
+  rng = np.random.default_rng(0)
+  actions = rng.integers(0, 3, (batch, steps))
+  v = config.forward_step / config.action_seconds
+  w = np.radians(config.turn_step_deg) / config.action_seconds
+  per_action = np.array([[v, 0, 0], [0, 0, w], [0, 0, -w]])
+  ctrl = np.repeat(per_action[actions], config.substeps, axis=1)   # [B, steps*substeps, 3]
+  threads = threads or os.cpu_count()
+  datas = [mujoco.MjData(models[0]) for _ in range(threads)]
+  nsub = steps * config.substeps
+  with rollout.Rollout(nthread=threads) as r:
+    r.rollout(models, datas, init, ctrl[:, :config.substeps], nstep=config.substeps)
+    t = time.perf_counter()
+    r.rollout(models, datas, init, ctrl, nstep=nsub)
+    run_s = time.perf_counter() - t
+  return dict(impl=f"mujoco.rollout x{threads} threads", mode="physics", family=family,
+              batch=batch, steps=steps, env_steps_per_s=batch * steps / run_s, compile_s=0.0,
+              bytes_per_env=0, device=f"cpu x{threads}")
+
+
+def measure_renderer_peer(family: str, frames: int, config: EnvConfig, contexts: int):
+  """mujoco.Renderer (OpenGL; EGL on a headless GPU machine): RGB + depth + segmentation."""
+  import mujoco
+  from concurrent.futures import ThreadPoolExecutor
+  _, base = _scenes(family, 1)
+  scene = jax.tree.map(lambda x: x[0], base)
+  cam = config.camera
+  xml = mjcf.apartment_xml(scene, collision_geoms=False, robot=config.robot_kwargs(),
+                           offscreen_size=(cam.width, cam.rows))
+  model = mujoco.MjModel.from_xml_string(xml)
+
+  def work(n):
+    data = mujoco.MjData(model)
+    data.qpos[:] = scene.start_pose[0]
+    with mujoco.Renderer(model, cam.rows, cam.width) as r:
+      for i in range(n):
+        data.qpos[2] = 0.05 * i
+        mujoco.mj_kinematics(model, data)
+        r.disable_depth_rendering(); r.disable_segmentation_rendering()
+        r.update_scene(data, camera="rgbd"); r.render()
+        r.enable_depth_rendering(); r.update_scene(data, camera="rgbd"); r.render()
+        r.disable_depth_rendering(); r.enable_segmentation_rendering()
+        r.update_scene(data, camera="rgbd"); r.render()
+    return n
+
+  work(2)
+  t = time.perf_counter()
+  with ThreadPoolExecutor(contexts) as pool:
+    list(pool.map(work, [frames // contexts] * contexts))
+  run_s = time.perf_counter() - t
+  n = (frames // contexts) * contexts
+  return dict(impl=f"mujoco.Renderer x{contexts} contexts ({os.environ.get('MUJOCO_GL', 'default')})",
+              mode="render", family=family, batch=contexts, steps=n // contexts,
+              env_steps_per_s=n / run_s, compile_s=0.0, bytes_per_env=0, device="opengl")
+
+
+def main(a):
+  batches = [int(b) for b in str(a.batch).split(",") if b]
+  if not batches or min(batches) < 1:
+    raise ValueError(f"--batch={a.batch!r} must list positive batch sizes, e.g. 1,64,1024")
+  if a.steps < 1:
+    raise ValueError(f"--steps={a.steps} must be >= 1")
+  config = EnvConfig()
+  rows = []
+  for b in batches:
+    try:
+      new = measure_jax(a.family, b, a.steps, config)
+    except Exception as err:  # e.g. out of device memory at a large batch: report, go on
+      print(f"batch {b}: failed: {type(err).__name__}: {str(err)[:300]}", flush=True)
+      continue
+    rows += new
+    for r in new:
+      print(f"{r['impl']:>5} {r['mode']:>8} B={b:>5}: {r['env_steps_per_s']:>12,.0f} env-steps/s"
+            f"  compile {r['compile_s']:.1f}s  {r['bytes_per_env'] / 1e6:.2f} MB/env", flush=True)
+  if a.peers:
+    peer_b = max(batches)
+    rows.append(measure_rollout_peer(a.family, min(peer_b, 1024), a.steps, config, a.peer_threads))
+    print(rows[-1], flush=True)
+    for contexts in (1, 4, 16):
+      try:
+        rows.append(measure_renderer_peer(a.family, 48 * contexts, config, contexts))
+        print(rows[-1], flush=True)
+      except Exception as err:  # no OpenGL here: say so, never invent a number
+        print(f"mujoco.Renderer peer unavailable with {contexts} contexts: {err}", flush=True)
+        break
+  stamp = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+  command = "jaxplore bench env " + " ".join(
+      f"--{k}={v}" for k, v in vars(a).items() if k in ("batch", "steps", "family", "peers"))
+  for r in rows:
+    r.update(date=stamp, commit=_commit(), command=command)
+  if a.csv:
+    new = not os.path.exists(a.csv)
+    with open(a.csv, "a", newline="") as f:
+      w = csv.DictWriter(f, fieldnames=list(rows[0]))
+      if new:
+        w.writeheader()
+      w.writerows(rows)
+  if a.json:
+    print(json.dumps(rows, indent=1))
+  return rows
