@@ -201,7 +201,12 @@ class Captioner(nnx.Module):
 
   # ------------------------------------------------------------------------- decoder
   def _logits(self, x):
-    return self.token_embed.attend(self.dec_ln(x)).astype(jnp.float32)
+    logits = self.token_embed.attend(self.dec_ln(x)).astype(jnp.float32)
+    # [PAD] and [BOS] are never targets: remove them from the distribution everywhere, so
+    # sampling/beam search can't emit them and training log-probs match decoding's.
+    banned = (jnp.arange(self.cfg.vocab_size) == self.cfg.pad_id) | (
+        jnp.arange(self.cfg.vocab_size) == self.cfg.bos_id)
+    return jnp.where(banned, -1e9, logits)
 
   def decode(self, tokens: jax.Array, memory: jax.Array, mem_mask: jax.Array) -> jax.Array:
     """Teacher-forced decoder over whole sequences.

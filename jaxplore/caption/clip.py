@@ -394,6 +394,13 @@ def embed(graphdef, state, images, ids):
   return img, txt
 
 
+@functools.partial(jax.jit, static_argnums=0)
+def image_features(graphdef, state, images) -> ImageFeatures:
+  """Jitted `encode_image(images, return_grid=True)` (eval mode): the captioner's input
+  (`.grid`, [B, N, Dg]) and the activation speaker's (`.feature_map`, ResNet only)."""
+  return nnx.merge(graphdef, state).encode_image(images, return_grid=True)
+
+
 # ---------------------------------------------------------------------------- training
 def contrastive_loss(img: jax.Array, txt: jax.Array, scale: jax.Array) -> jax.Array:
   """Symmetric InfoNCE of CLIP (Radford et al. 2021, Fig. 3).

@@ -24,7 +24,8 @@ from flax import nnx
 
 from jaxplore.caption import decode as decode_lib
 from jaxplore.caption.cider import CiderD
-from jaxplore.caption.tokenizer import EOS_ID, PAD_ID
+from jaxplore.caption import tokenizer as tok_lib
+from jaxplore.caption.tokenizer import BOS_ID, EOS_ID, PAD_ID
 
 
 # ---------------------------------------------------------------------------- schedules
@@ -107,6 +108,35 @@ class CaptionBatch(NamedTuple):
   boxes: jax.Array | None = None
 
 
+# ------------------------------------------------------------------------ host data prep
+def tokenize_references(captions: list[list[str]], tokenizer, max_len: int):
+  """Flattens per-image references into XE training pairs.
+
+  Args:
+    captions: N lists of reference strings (`CaptionDataset.captions`).
+    tokenizer: ours. max_len: L, the captioner's decoder length (cfg.max_len).
+
+  Returns:
+    (image_index int32 [M], tokens int32 [M, L + 1] = [BOS] .. [EOS] [PAD]..), M = Σ refs.
+  """
+  owner = np.array([i for i, caps in enumerate(captions) for _ in caps], np.int32)
+  flat = [c for caps in captions for c in caps]
+  return owner, tok_lib.encode_captions(tokenizer, flat, max_len + 1)
+
+
+def reference_ids(keys, captions: list[list[str]], tokenizer) -> dict:
+  """{key: [reference id lists without specials]}, the SCST CIDEr-D corpus.
+
+  Args:
+    keys: N image keys (e.g. `CaptionDataset.image_ids`); captions: N lists of strings.
+  """
+  out = {}
+  for k, caps in zip(keys, captions):
+    rows = tokenizer(list(caps), add_special_tokens=False)["input_ids"]
+    out[k] = [[t for t in r if t not in (PAD_ID, BOS_ID, EOS_ID)] for r in rows]
+  return out
+
+
 # ----------------------------------------------------------------------------------- XE
 def xe_loss(logits: jax.Array, targets: jax.Array, label_smoothing: float = 0.0):
   """Token-mean cross-entropy over non-[PAD] targets.
@@ -150,7 +180,7 @@ def xe_train_step(graphdef, tx, params, opt_state, batch: CaptionBatch,
   (loss, n), grads = jax.value_and_grad(loss_fn, has_aux=True)(params)
   updates, opt_state = tx.update(grads, opt_state, params)
   params = optax.apply_updates(params, updates)
-  return params, opt_state, {"loss": loss, "grad_norm": optax.global_norm(grads),
+  return params, opt_state, {"loss": loss, "grad_norm": optax.tree.norm(grads),
                              "tokens": n}
 
 
@@ -210,7 +240,7 @@ def scst_train_step(graphdef, tx, params, opt_state, features, samples, advantag
   loss, grads = jax.value_and_grad(loss_fn)(params)
   updates, opt_state = tx.update(grads, opt_state, params)
   params = optax.apply_updates(params, updates)
-  return params, opt_state, {"loss": loss, "grad_norm": optax.global_norm(grads)}
+  return params, opt_state, {"loss": loss, "grad_norm": optax.tree.norm(grads)}
 
 
 def strip_tokens(rows) -> list[list[int]]:
@@ -295,6 +325,8 @@ def scst_step(graphdef, tx, params, opt_state, features, keys, reward_fn, key,
   params, opt_state, m = scst_train_step(graphdef, tx, params, opt_state, features, samples,
                                          jnp.asarray(adv), mask, boxes, num_samples=k)
   m = dict(m, reward=float(np.mean(rewards)))
+  if not np.isfinite(float(m["loss"])):  # host-side anyway: fail loudly, as big_vision does
+    raise FloatingPointError(f"SCST loss is {float(m['loss'])}")
   if greedy_r is not None:
     m["baseline_reward"] = float(np.mean(greedy_r))
   return params, opt_state, m

@@ -12,12 +12,12 @@ Local-map convention (used by every module in `jaxplore.mapping`):
     [(a - c - 0.5), (a - c + 0.5)) * cell_size; its centre is
     forward = (a - r) * cell_size, left = (a - c) * cell_size.
 
-Camera (the simulator's contract): pinhole at `camera_height` above the floor on the agent's
-origin, pitch 0, optical axis along the heading; fx = fy = (W/2)/tan(hfov/2), cx = W/2,
+Camera (`jaxplore.sim.camera.CameraConfig`): pinhole at `height` metres above the floor on the
+agent's origin, pitch 0, optical axis along the heading; fx = fy = (W/2)/tan(hfov/2), cx = W/2,
 cy = H/2; depth is z-depth in metres with 0 meaning "no return". The point seen by pixel
 (r, c) with depth d is, in the agent frame (forward, left, up):
   x_n = (c + 0.5 - cx)/fx,  y_n = (r + 0.5 - cy)/fy,
-  forward = d,  left = -x_n * d,  up = camera_height - y_n * d.
+  forward = d,  left = -x_n * d,  up = height - y_n * d.
 
 Labels (OccAnt's geometric ego map, Ramakrishnan et al. 2020, with its height thresholds):
   * a point is *valid* if min_depth <= d <= max_depth (so d = 0 is dropped), it lies inside
@@ -33,35 +33,15 @@ Labels (OccAnt's geometric ego map, Ramakrishnan et al. 2020, with its height th
 from __future__ import annotations
 
 import dataclasses
-import math
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-
-@dataclasses.dataclass(frozen=True)
-class CameraConfig:
-  """Pinhole depth camera of the agent (the simulator's defaults)."""
-  height: int = 128            # image rows H
-  width: int = 128             # image columns W
-  hfov_deg: float = 90.0       # horizontal field of view, degrees
-  camera_height: float = 0.88  # optical centre above the floor, metres
-  min_depth: float = 0.1       # metres; nearer returns are invalid
-  max_depth: float = 10.0      # metres; farther returns are invalid
-
-  @property
-  def focal(self) -> float:
-    """fx = fy in pixels (square pixels)."""
-    return (self.width / 2.0) / math.tan(math.radians(self.hfov_deg) / 2.0)
-
-  def normalised_coords(self) -> tuple[np.ndarray, np.ndarray]:
-    """Per-pixel (x_n [H, W], y_n [H, W]) float32: x_n > 0 right, y_n > 0 down."""
-    f = self.focal
-    c = (np.arange(self.width, dtype=np.float64) + 0.5 - self.width / 2.0) / f
-    r = (np.arange(self.height, dtype=np.float64) + 0.5 - self.height / 2.0) / f
-    xn, yn = np.meshgrid(c, r)
-    return xn.astype(np.float32), yn.astype(np.float32)
+# The camera contract is the simulator's (one definition for renderer and mapper); its
+# fields: height (camera height above the floor, m), width, rows (pixels), hfov_deg,
+# min_depth, max_depth (m).
+from jaxplore.sim.camera import CameraConfig
 
 
 @dataclasses.dataclass(frozen=True)
@@ -115,12 +95,13 @@ def depth_to_points(depth: jax.Array, camera: CameraConfig) -> tuple[jax.Array, 
     points: [H, W, 3] float32 (forward, left, up) metres, up measured from the floor.
     valid: [H, W] bool, min_depth <= depth <= max_depth.
   """
-  if depth.shape != (camera.height, camera.width):
+  if depth.shape != (camera.rows, camera.width):
     raise ValueError(f"depth has shape {depth.shape} but the camera is "
-                     f"{camera.height}x{camera.width}: pass the matching CameraConfig")
-  xn, yn = camera.normalised_coords()
+                     f"{camera.rows}x{camera.width}: pass the matching CameraConfig")
+  xn, yn = camera.normalised_coords()   # [W], [H]
+  xn, yn = xn[None, :], yn[:, None]
   d = depth.astype(jnp.float32)
-  points = jnp.stack([d, -xn * d, camera.camera_height - yn * d], axis=-1)
+  points = jnp.stack([d, -xn * d, camera.height - yn * d], axis=-1)
   valid = (d >= camera.min_depth) & (d <= camera.max_depth)
   return points, valid
 

@@ -17,6 +17,11 @@ CAPTIONS = [
 
 
 @pytest.fixture(scope="session")
+def captions():
+  return CAPTIONS
+
+
+@pytest.fixture(scope="session")
 def caption_folder(tmp_path_factory):
   from jaxplore.caption import data
 

@@ -68,7 +68,8 @@ def _toy_pairs(n=4, size=32):
 
 
 def test_resnet_shapes():
-  model = clip.make_clip(clip.tiny_config("resnet", image_size=32))
+  # Abstract model and trace only: shapes without paying for initialisation or compilation.
+  model = nnx.eval_shape(lambda: clip.make_clip(clip.tiny_config("resnet", image_size=32)))
   images, ids = _toy_pairs()
   graphdef, state = nnx.split(model)
 
@@ -96,10 +97,20 @@ def test_train_step_lowers_loss_and_no_recompile(kind):
     losses.append(float(m["loss"]))
   assert clip.clip_train_step._cache_size() == cache0 + 1   # compiled once, reused
   assert losses[-1] < 0.5 * losses[0], losses
+  feats = clip.image_features(graphdef, nnx.merge_state(params, rest), images)
+  if kind == "resnet":
+    assert feats.feature_map.shape == (4, 2, 2, 128) and feats.grid.shape == (4, 4, 128)
+  else:
+    assert feats.feature_map is None and feats.grid.shape == (4, 16, 32)
   if kind == "vit":  # (the ResNet's BatchNorm running averages lag after 12 steps)
     img, txt = clip.embed(graphdef, nnx.merge_state(params, rest), images, ids)
     rec = clip.retrieval_recall(np.asarray(img), np.asarray(txt))
     assert rec["i2t_R@1"] == 1.0 and rec["t2i_R@1"] == 1.0
+    # CLIP-S with our CLIP: 2.5·max(cos, 0) of the paired embeddings.
+    from jaxplore.eval import caption_metrics as cm
+    s = cm.clip_s(graphdef, nnx.merge_state(params, rest), images, ids)
+    cos = np.sum(np.asarray(img) * np.asarray(txt), -1)
+    np.testing.assert_allclose(s, 2.5 * np.maximum(cos, 0), atol=1e-5)
 
 
 def test_retrieval_recall_hand():
@@ -113,4 +124,6 @@ def test_retrieval_recall_hand():
   # With 2 captions per image, an image is retrieved if any of its captions ranks top k.
   r2 = clip.retrieval_recall(np.eye(2), np.array([[0, 1.0], [1.0, 0], [0.1, 0.9]]),
                              ks=(1,), txt_to_img=np.array([0, 1, 1]))
-  assert r2["i2t_R@1"] == 0.0 and r2["t2i_R@1"] == 0.0
+  # captions 0 and 1 retrieve the wrong image, caption 2 the right one; both images' best
+  # caption belongs to the other image.
+  assert r2["i2t_R@1"] == 0.0 and r2["t2i_R@1"] == pytest.approx(1 / 3)

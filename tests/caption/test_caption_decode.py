@@ -33,8 +33,8 @@ def test_paper_presets():
 
 def test_masked_regions_are_ignored(setup):
   cfg, model, feats, mask, boxes = setup
-  if mask is None:
-    pytest.skip("grid features have no mask")
+  if mask is None:  # grid features: every slot is valid, nothing to mask
+    mask = jnp.ones(feats.shape[:2], bool).at[:, -1].set(False)
   tokens = jnp.ones((3, 4), jnp.int32)
   noisy = jnp.where(mask[..., None], feats, 100.0)
   np.testing.assert_allclose(model(feats, tokens, mask, boxes),

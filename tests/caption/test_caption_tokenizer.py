@@ -3,12 +3,11 @@ import numpy as np
 import pytest
 
 from jaxplore.caption import data, tokenizer as tok_lib
-from tests.caption.conftest import CAPTIONS
 
 
-def test_folder_loads(caption_folder):
+def test_folder_loads(caption_folder, captions):
   ds = data.load_caption_folder(caption_folder)
-  assert len(ds) == 3 and ds.captions == CAPTIONS
+  assert len(ds) == 3 and ds.captions == captions
   ims = data.load_images(ds.image_paths, size=16)
   assert ims.shape == (3, 16, 16, 3) and ims.dtype == np.float32
 

@@ -14,7 +14,7 @@ def test_constant_depth_wall():
   # A wall facing the camera 2 m ahead: every point has forward = 2.0 m -> row a - 40;
   # left = -x_n * 2 with |x_n| <= 63.5/64, i.e. |left| <= 1.984 m -> columns a-40 .. a+40;
   # heights 0.88 - y_n * 2 span the obstacle band, so those cells are obstacles too.
-  depth = jnp.full((CAM.height, CAM.width), 2.0, jnp.float32)
+  depth = jnp.full((CAM.rows, CAM.width), 2.0, jnp.float32)
   m = np.asarray(jax.jit(projection.project_depth, static_argnums=(1, 2))(depth, CAM, LOCAL))
   expected = np.zeros((LOCAL.size, LOCAL.size), np.float32)
   expected[A - 40, A - 40:A + 41] = 1.0
@@ -23,16 +23,16 @@ def test_constant_depth_wall():
 
 
 def test_floor_only_image():
-  cam = projection.CameraConfig(height=16, width=16)   # focal 8 px
-  xn, yn = cam.normalised_coords()
+  cam = projection.CameraConfig(rows=16, width=16)   # focal 8 px
+  xn, yn = np.meshgrid(*cam.normalised_coords())   # [H, W] each
   with np.errstate(divide="ignore"):
-    depth = np.where(yn > 0, cam.camera_height / yn, 0.0).astype(np.float32)
+    depth = np.where(yn > 0, cam.height / yn, 0.0).astype(np.float32)
   depth[depth > cam.max_depth] = 0.0   # as the simulator: beyond range = no return
   m = np.asarray(projection.project_depth(jnp.asarray(depth), cam, LOCAL))
   assert m[..., 0].sum() == 0  # the floor is never an obstacle
   # Reference: an explicit per-pixel loop.
   expected = np.zeros((LOCAL.size, LOCAL.size), np.float32)
-  for r in range(cam.height):
+  for r in range(cam.rows):
     for c in range(cam.width):
       d = depth[r, c]
       if d == 0:
@@ -50,7 +50,7 @@ def test_floor_only_image():
 
 
 def test_invalid_points_are_dropped():
-  cam = projection.CameraConfig(height=4, width=4)
+  cam = projection.CameraConfig(rows=4, width=4)
   depth = np.zeros((4, 4), np.float32)
   depth[0, 0] = 0.05        # below min_depth
   depth[0, 1] = 1.0         # row 0: y_n = -0.75 -> height 0.88 + 0.75 = 1.63 m > 1.5
@@ -63,7 +63,7 @@ def test_invalid_points_are_dropped():
 
 
 def test_vmap_matches_single():
-  cam = projection.CameraConfig(height=8, width=8)
+  cam = projection.CameraConfig(rows=8, width=8)
   depth = jax.random.uniform(jax.random.key(0), (3, 8, 8), minval=0.0, maxval=4.0)
   batched = jax.vmap(projection.project_depth, in_axes=(0, None, None))(depth, cam, LOCAL)
   for i in range(3):

@@ -169,3 +169,20 @@ def test_gt_to_global_and_registration_agree():
   rows, cols = np.meshgrid(np.arange(41), np.arange(41), indexing="ij")
   square = (np.abs(rows - (c + 2)) <= 5) & (np.abs(cols - (c - 1)) <= 5)
   np.testing.assert_array_equal(seen, (gmap != 0) & square)
+
+
+def test_vmapped_registration_and_bf16_storage():
+  lcfg = projection.LocalMapConfig(size=11)
+  gcfg = reg.GlobalMapConfig(size=41, storage="bfloat16")
+  rng = np.random.default_rng(2)
+  local = jnp.asarray(rng.random((3, 11, 11, 2)).astype(np.float32))
+  poses = jnp.asarray([[0.0, 0.0, 0.0], [0.2, -0.1, 1.0], [-0.3, 0.3, -2.5]], jnp.float32)
+  g0 = jnp.stack([reg.init_global_map(gcfg)] * 3)
+  f = jax.jit(jax.vmap(reg.register_local_map, in_axes=(0, 0, 0, None, None)),
+              static_argnums=(3, 4))
+  g = f(g0, local, poses, lcfg, gcfg)
+  assert g.dtype == jnp.bfloat16 and g.shape == (3, 41, 41, 2)
+  for i in range(3):
+    np.testing.assert_array_equal(
+        np.asarray(g[i], np.float32),
+        np.asarray(reg.register_local_map(g0[i], local[i], poses[i], lcfg, gcfg), np.float32))

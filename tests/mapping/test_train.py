@@ -5,7 +5,7 @@ import numpy as np
 
 from jaxplore.mapping import mapper, pose, projection, train
 
-CAM = projection.CameraConfig(height=32, width=32)
+CAM = projection.CameraConfig(rows=32, width=32)
 LOCAL = projection.LocalMapConfig(size=21)
 
 
@@ -72,3 +72,27 @@ def test_joint_training_lowers_loss_without_recompiling():
   assert probs.shape == (4, 21, 21, 2)
   delta = pose_fn(state.params["pose"], batch["prev_local"], probs, batch["sensor_delta"])
   assert delta.shape == (4, 3)
+
+
+def test_full_size_shapes():
+  """The paper-size models trace with the default configs (shapes only, nothing compiled)."""
+  from flax import nnx
+  mcfg = mapper.MapperConfig()
+  pcfg = pose.PoseConfig()
+  assert mcfg.padded_size == 112
+  gd, params = nnx.split(nnx.eval_shape(lambda: mapper.Mapper(mcfg, rngs=nnx.Rngs(0))))
+  rgb = jax.ShapeDtypeStruct((2, 128, 128, 3), jnp.uint8)
+  depth = jax.ShapeDtypeStruct((2, 128, 128), jnp.float32)
+  out = jax.eval_shape(lambda p, r, d: nnx.merge(gd, p)(r, d), params, rgb, depth)
+  assert out.shape == (2, 101, 101, 2)
+  pgd, pparams = nnx.split(nnx.eval_shape(lambda: pose.PoseEstimator(pcfg, rngs=nnx.Rngs(0))))
+  lm = jax.ShapeDtypeStruct((2, 101, 101, 2), jnp.float32)
+  out = jax.eval_shape(lambda p, a, b, c: nnx.merge(pgd, p)(a, b, c), pparams, lm, lm,
+                       jax.ShapeDtypeStruct((2, 3), jnp.float32))
+  assert out.shape == (2, 3)
+  bf16 = mapper.MapperConfig(dtype="bfloat16")
+  gd16, p16 = nnx.split(nnx.eval_shape(lambda: mapper.Mapper(bf16, rngs=nnx.Rngs(0))))
+  out = jax.eval_shape(lambda p, r, d: nnx.merge(gd16, p)(r, d), p16, rgb, depth)
+  assert out.dtype == jnp.float32   # logits leave in float32 whatever the compute dtype
+  n_map = sum(x.size for x in jax.tree.leaves(params))
+  assert 11e6 < n_map < 30e6, n_map   # ResNet-18 trunk (11.2M) + UNets
