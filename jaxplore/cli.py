@@ -1,4 +1,4 @@
-"""The `jaxplore` command: explore | scene | bench (train and evaluate come with their parts)."""
+"""The `jaxplore` command: explore | scene | train | bench (evaluate comes with its part)."""
 from __future__ import annotations
 
 import argparse
@@ -25,6 +25,19 @@ def _scene(a):
     print(p)
 
 
+def _train_mapper(a):
+  from jaxplore.train import config as config_lib
+  from jaxplore.train import mapper
+  cfg = config_lib.load_config(a.config, a.overrides)
+  workdir = a.workdir or os.path.join("runs", "mapper-" + os.path.splitext(
+      os.path.basename(a.config))[0])
+  try:
+    summary = mapper.train(cfg, workdir)
+  except FloatingPointError as err:  # reported like bad input: message, exit status 2
+    raise ValueError(str(err)) from err
+  print(json.dumps(summary, indent=2))
+
+
 def main(argv=None):
   p = argparse.ArgumentParser(prog="jaxplore", description=__doc__)
   sub = p.add_subparsers(dest="command", required=True)
@@ -49,6 +62,18 @@ def main(argv=None):
   s.add_argument("--out", required=True, help="output folder")
   s.set_defaults(fn=_scene)
 
+  t = sub.add_parser("train", help="train a part (mapper: the mapper + pose estimator)")
+  tsub = t.add_subparsers(dest="part", required=True)
+  tm = tsub.add_parser(
+      "mapper", help="train the mapper and the pose estimator on scripted-explorer rollouts",
+      epilog="Overrides: --config.KEY=VALUE for any key of the config file, e.g. "
+             "--config.optim.learning_rate=3e-4 --config.data.num_envs=8. Rerunning with "
+             "the same --workdir resumes from its latest checkpoint.")
+  tm.add_argument("--config", required=True, help="config file, e.g. configs/mapper/tiny.py")
+  tm.add_argument("--workdir", default=None,
+                  help="checkpoints + logs folder (default runs/mapper-<config name>)")
+  tm.set_defaults(fn=_train_mapper, overrides=[])
+
   b = sub.add_parser("bench", help="throughput benchmarks (see benchmarks/README.md)")
   bsub = b.add_subparsers(dest="target", required=True)
   be = bsub.add_parser("env", help="env-steps/s: physics, rendering, full step, and peers")
@@ -61,7 +86,12 @@ def main(argv=None):
   be.add_argument("--json", action="store_true", help="print machine-readable results")
   be.set_defaults(fn=lambda a: __import__("jaxplore.bench.env", fromlist=["main"]).main(a))
 
-  a = p.parse_args(argv)
+  a, unknown = p.parse_known_args(argv)
+  if unknown:
+    if getattr(a, "fn", None) is not _train_mapper or any(
+        not u.startswith("--config.") for u in unknown):
+      p.error(f"unrecognized arguments: {' '.join(unknown)}")
+    a.overrides = unknown
   try:
     a.fn(a)
   except (ValueError, TypeError) as err:

@@ -120,12 +120,15 @@ def measure_rollout_peer(family: str, batch: int, steps: int, config: EnvConfig,
   v = config.forward_step / config.action_seconds
   w = np.radians(config.turn_step_deg) / config.action_seconds
   per_action = np.array([[v, 0, 0], [0, 0, w], [0, 0, -w]])
-  ctrl = np.repeat(per_action[actions], config.substeps, axis=1)   # [B, steps*substeps, 3]
+  per_step = config.substeps + config.settle_substeps   # drive, then wheels stopped
+  drive = np.repeat(per_action[actions][:, :, None], config.substeps, axis=2)
+  settle = np.zeros((batch, steps, config.settle_substeps, 3))
+  ctrl = np.concatenate([drive, settle], 2).reshape(batch, steps * per_step, 3)
   threads = threads or os.cpu_count()
   datas = [mujoco.MjData(models[0]) for _ in range(threads)]
-  nsub = steps * config.substeps
+  nsub = steps * per_step
   with rollout.Rollout(nthread=threads) as r:
-    r.rollout(models, datas, init, ctrl[:, :config.substeps], nstep=config.substeps)
+    r.rollout(models, datas, init, ctrl[:, :per_step], nstep=per_step)
     t = time.perf_counter()
     r.rollout(models, datas, init, ctrl, nstep=nsub)
     run_s = time.perf_counter() - t

@@ -71,11 +71,12 @@ class EnvConfig:
   mass: float = 4.0                # kg
   forward_step: float = 0.25       # m per forward action
   turn_step_deg: float = 10.0      # degrees per turn action
-  substeps: int = 6                # MJX steps per action
+  substeps: int = 6                # MJX steps per action, wheels driving
+  settle_substeps: int = 2         # MJX steps per action, wheels stopped (see _drive)
   timestep: float = 0.05           # s per MJX step; an action lasts substeps * timestep
   max_speed_factor: float = 2.0    # servo command limit, x the nominal speed
-  num_contact_slots: int = 12      # nearest obstacles written into the MJX model per step
-  solver_iterations: int = 2
+  num_contact_slots: int = 24      # nearest obstacle sides written into the MJX model per step
+  solver_iterations: int = 4
   drive_gain: float = 400.0        # velocity-servo gain (N per m/s)
   turn_gain: float = 20.0          # velocity-servo gain (N m per rad/s)
   explore_stride: int = 2          # pixel stride of the ground-truth explored-area update
@@ -89,6 +90,7 @@ class EnvConfig:
         "forward_step": 0.0 < self.forward_step <= 1.0,
         "turn_step_deg": 0.0 < self.turn_step_deg <= 90.0,
         "substeps": 1 <= self.substeps <= 100,
+        "settle_substeps": 0 <= self.settle_substeps <= 100,
         "timestep": 0.001 <= self.timestep <= 0.2,
         "max_speed_factor": self.max_speed_factor >= 1.0,
         "num_contact_slots": 1 <= self.num_contact_slots <= 64,
@@ -172,15 +174,41 @@ def _contacts(data: mjx.Data):
       else data.contact
 
 
-def nearest_obstacles(scene: types.Scene, xy: jax.Array, k: int):
-  """Indices [k] of the obstacle rectangles nearest to xy (exact point-rectangle distance)."""
-  rel = xy[None] - scene.obstacle_center
-  c, s = jnp.cos(scene.obstacle_yaw), jnp.sin(scene.obstacle_yaw)
-  local = jnp.stack([c * rel[:, 0] + s * rel[:, 1], -s * rel[:, 0] + c * rel[:, 1]], -1)
-  outside = jnp.maximum(jnp.abs(local) - scene.obstacle_half, 0.0)
-  dist = jnp.linalg.norm(outside, axis=-1)
+EDGE_RADIUS = 0.02  # m; radius of the capsules that stand for obstacle edges
+
+
+def obstacle_edges(scene: types.Scene):
+  """Every obstacle rectangle's 4 sides as capsule axes: (start [4NO, 2], end [4NO, 2], r [4NO]).
+
+  A side is a capsule of radius r whose axis is inset by r from the rectangle's boundary, so
+  its surface is the side itself (corners rounded by r). MJX collides a sphere with a capsule
+  analytically; its sphere-box path goes through a generic convex routine that we measured
+  missing corner contacts (the bumper sank 6.5 cm into furniture corners), so edges it is.
+  """
+  half = scene.obstacle_half
+  r = jnp.minimum(EDGE_RADIUS, jnp.min(half, axis=-1))                  # [NO]
+  a, b = half[:, 0] - r, half[:, 1] - r
+  # Local corners of the inset rectangle, counter-clockwise.
+  corners = jnp.stack([jnp.stack([a, -b], -1), jnp.stack([a, b], -1),
+                       jnp.stack([-a, b], -1), jnp.stack([-a, -b], -1)], 1)   # [NO, 4, 2]
+  c, s_ = jnp.cos(scene.obstacle_yaw)[:, None], jnp.sin(scene.obstacle_yaw)[:, None]
+  world = jnp.stack([c * corners[..., 0] - s_ * corners[..., 1],
+                     s_ * corners[..., 0] + c * corners[..., 1]], -1) + scene.obstacle_center[:, None]
+  start = world.reshape(-1, 2)
+  end = jnp.roll(world, -1, axis=1).reshape(-1, 2)
+  radius = jnp.where(half[:, 0] > 0, r, 0.0)
+  return start, end, jnp.repeat(radius, 4)
+
+
+def nearest_edges(scene: types.Scene, xy: jax.Array, k: int):
+  """The k obstacle sides nearest to xy: (start [k, 2], end [k, 2], radius [k])."""
+  start, end, radius = obstacle_edges(scene)
+  seg = end - start
+  t = jnp.clip(jnp.sum((xy - start) * seg, -1) / jnp.maximum(jnp.sum(seg * seg, -1), 1e-12), 0, 1)
+  dist = jnp.linalg.norm(start + t[:, None] * seg - xy, axis=-1) - radius
+  dist = jnp.where(radius > 0, dist, jnp.inf)
   _, index = jax.lax.top_k(-dist, k)
-  return index
+  return start[index], end[index], radius[index]
 
 
 class LocoBotEnv:
@@ -200,19 +228,25 @@ class LocoBotEnv:
 
   # -- physics ------------------------------------------------------------------------------
   def _model_with_obstacles(self, scene: types.Scene, xy: jax.Array) -> mjx.Model:
-    """Writes the obstacles nearest `xy` into the template's contact slots."""
+    """Writes the obstacle sides nearest `xy` into the template's capsule contact slots."""
     k = self.config.num_contact_slots
-    index = nearest_obstacles(scene, xy, k)
-    centre, half, yaw = scene.obstacle_center[index], scene.obstacle_half[index], scene.obstacle_yaw[index]
-    parked = half[:, 0] <= 0.0
-    z = jnp.where(parked, types.PARK_Z, self._z_slot)
+    start, end, radius = nearest_edges(scene, xy, k)
+    centre = 0.5 * (start + end)
+    half_length = 0.5 * jnp.linalg.norm(end - start, axis=-1)
+    yaw = jnp.arctan2(end[:, 1] - start[:, 1], end[:, 0] - start[:, 0])
+    parked = radius <= 0.0
+    z = jnp.where(parked, types.PARK_Z, self.config.bumper_height)
     pos = jnp.concatenate([centre, z[:, None]], -1)
-    size = jnp.concatenate([jnp.maximum(half, 1e-3), jnp.full((k, 1), self._z_slot)], -1)
-    quat = jnp.stack([jnp.cos(yaw / 2), jnp.zeros(k), jnp.zeros(k), jnp.sin(yaw / 2)], -1)
+    size = jnp.stack([jnp.maximum(radius, 1e-3), jnp.maximum(half_length, 1e-4),
+                      jnp.zeros(k)], -1)
+    # Capsule axis (local z) laid horizontal along the side: yaw about z after 90 deg about y.
+    h = jnp.sqrt(0.5)
+    cy, sy = jnp.cos(yaw / 2), jnp.sin(yaw / 2)
+    quat = jnp.stack([cy * h, -sy * h, cy * h, sy * h], -1)
     m = self.model
-    rbound = jnp.linalg.norm(size, axis=-1)
-    # geom_aabb rows are (centre offset xyz, half-size xyz) in the geom frame.
-    geom_aabb = m.geom_aabb.at[:k, :3].set(0.0).at[:k, 3:].set(size)
+    rbound = size[:, 0] + size[:, 1]
+    geom_aabb = (m.geom_aabb.at[:k, :3].set(0.0)
+                 .at[:k, 3:].set(jnp.stack([size[:, 0], size[:, 0], size[:, 0] + size[:, 1]], -1)))
     return m.replace(geom_pos=m.geom_pos.at[:k].set(pos), geom_size=m.geom_size.at[:k].set(size),
                      geom_quat=m.geom_quat.at[:k].set(quat),
                      geom_rbound=m.geom_rbound.at[:k].set(rbound), geom_aabb=geom_aabb)
@@ -229,6 +263,7 @@ class LocoBotEnv:
     v_max = cfg.max_speed_factor * cfg.forward_step / cfg.action_seconds
     w_max = cfg.max_speed_factor * math.radians(cfg.turn_step_deg) / cfg.action_seconds
     target = compose(start_pose, target_delta)
+    speed_limit = jnp.array([1.5 * v_max, 1.5 * v_max, 1.5 * w_max])
 
     def substep(i, carry):
       data, contact = carry
@@ -239,10 +274,26 @@ class LocoBotEnv:
       w = jnp.clip(to_go[2] / remaining_time, -w_max, w_max)
       data = data.replace(ctrl=jnp.stack([v, 0.0, w]))
       data = mjx.step(model, data)
+      # A stiff contact resolving a deep overlap can fling the base; no Kobuki moves faster
+      # than this, and a flung base could tunnel through an obstacle outside the slots.
+      data = data.replace(qvel=jnp.clip(data.qvel, -speed_limit, speed_limit))
       contact = contact | jnp.any(_contacts(data).dist < self._touch)
       return data, contact
 
-    return jax.lax.fori_loop(0, cfg.substeps, substep, (data, jnp.bool_(False)))
+    carry = jax.lax.fori_loop(0, cfg.substeps, substep, (data, jnp.bool_(False)))
+
+    # MuJoCo detects contacts at the start of a step, so the last drive substep may end up to
+    # one substep's travel (v_max * dt) inside an obstacle. The wheels stop for
+    # `settle_substeps` more steps and the contacts push the base back out.
+    def settle(i, carry):
+      data, contact = carry
+      data = mjx.step(model, data.replace(ctrl=jnp.zeros(3)))
+      data = data.replace(qvel=jnp.clip(data.qvel, -speed_limit, speed_limit))
+      return data, contact | jnp.any(_contacts(data).dist < self._touch)
+
+    data, contact = carry
+    carry = (data.replace(qvel=jnp.zeros_like(data.qvel)), contact)  # the wheels brake
+    return jax.lax.fori_loop(0, cfg.settle_substeps, settle, carry)
 
   # -- sensing ------------------------------------------------------------------------------
   def _observe(self, scene, pose, explored):

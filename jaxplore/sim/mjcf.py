@@ -2,7 +2,8 @@
 
 Two models are built here:
   * `robot_xml(config)`: the MJX template. It has the robot and `num_contact_slots` collision
-    boxes whose pose and size are rewritten every env step with the obstacles nearest the robot
+    capsules whose pose and size are rewritten every env step with the obstacle sides nearest
+    the robot
     (a per-env broad phase; DESIGN.md: "contact pairs pruned"), so every apartment shares one
     compiled program and MJX evaluates only a handful of sphere-box pairs per substep.
   * `apartment_xml(scene, ...)`: one apartment's full geometry as static world geoms (all
@@ -71,9 +72,9 @@ def _option(timestep: float, solver_iterations: int) -> str:
 def robot_xml(num_contact_slots: int, *, radius: float, bumper_height: float,
               camera_height: float, fovy_deg: float, mass: float, timestep: float,
               solver_iterations: int, drive_gain: float, turn_gain: float) -> str:
-  """The MJX template: robot + `num_contact_slots` parked collision boxes (contype 1)."""
+  """The MJX template: robot + `num_contact_slots` parked collision capsules (contype 1)."""
   slots = "\n".join(
-      f'    <geom name="contact{i}" type="box" size="0.01 0.01 0.01" pos="0 0 {types.PARK_Z}" '
+      f'    <geom name="contact{i}" type="capsule" size="0.01 0.01" pos="0 0 {types.PARK_Z}" '
       f'contype="1" conaffinity="0" material="plain"/>' for i in range(num_contact_slots))
   return f"""<mujoco model="locobot_mjx">{_option(timestep, solver_iterations)}
   <worldbody>

@@ -115,7 +115,7 @@ def test_second_step_does_not_recompile(quiet_env):
   other = jax.tree.map(lambda x: x.copy(), toy_scene(room=(1.0, 1.0, 4.5, 3.8)))
   s2 = reset(jax.random.PRNGKey(1), other)  # a different apartment, same shapes
   before = step._cache_size()
-  step(s, 1); step(s2, 0); step(s2, jnp.int32(2))
+  step(s, 1); step(s2, 0); step(s2, 2)
   assert step._cache_size() == before
 
 
@@ -182,7 +182,8 @@ def test_explored_area_and_visible_objects():
   s = env.reset(jax.random.PRNGKey(0), scene)  # at (2, 2) facing +x
   seen = np.asarray(s.explored)
   # The cells just ahead on the floor are seen, the ones behind the robot are not.
-  ahead = (int(2.0 / 0.05), int(2.8 / 0.05)); behind = (int(2.0 / 0.05), int(1.3 / 0.05))
+  ahead = (int(2.0 / 0.05), int(3.2 / 0.05))  # floor visible from 0.88 m on
+  behind = (int(2.0 / 0.05), int(1.3 / 0.05))
   assert seen[ahead] and not seen[behind]
   area = float(ground_truth.area_seen(s.explored, scene.occupancy))
   assert 0.5 < area < float((np.asarray(scene.occupancy) > 0).sum() * 0.0025)

@@ -1,0 +1,62 @@
+"""Mapper + pose estimator at the paper's size (ResNet-18 + UNet, L = 101), one GPU.
+
+    jaxplore train mapper --config configs/mapper/default.py --workdir runs/mapper
+
+Data: 32 robots on 32 small train apartments, scripted explorer, LoCoBot noise; each
+rollout of 16 steps gives 512 samples = 16 Adam steps of 32 (lr 1e-3, the paper's).
+Expected time: to be measured (one H100; the rollout and the update are one compiled program
+each, compilation a few minutes). Expected result: to be measured — val/mapper_iou above
+val/projection_iou (the mapper anticipates unseen cells), val/pose_trans_err_cm below
+val/odometry_trans_err_cm.
+"""
+import ml_collections
+
+
+def get_config() -> ml_collections.ConfigDict:
+  c = ml_collections.ConfigDict()
+  c.seed = 0
+  c.total_steps = 40_000
+  c.batch_size = 32
+  c.log_every = 160
+  c.eval_every = 2_000
+  c.checkpoint_every = 2_000
+  c.max_to_keep = 5
+  c.tensorboard = True
+
+  c.data = ml_collections.ConfigDict()
+  c.data.family = "small"
+  c.data.first_scene = 0
+  c.data.num_envs = 32
+  c.data.rollout_steps = 16
+  c.data.episode_length = 500
+  c.data.noise_scale = 1.0
+  c.data.prev_local = "mapper"   # l_{t-1} as the deployed agent sees it
+
+  c.val = ml_collections.ConfigDict()
+  c.val.first_scene = 0
+  c.val.num_envs = 8
+  c.val.steps = 100
+  c.val.chunk = 64
+
+  c.local = ml_collections.ConfigDict()
+  c.local.size = 101
+  c.local.cell_size = 0.05
+
+  c.mapper = ml_collections.ConfigDict()
+  c.mapper.width = 1.0
+  c.mapper.resnet_channels = (64, 128, 256, 512)
+  c.mapper.unet_channels = (32, 64, 128, 256, 256)
+  c.mapper.dtype = "bfloat16"
+
+  c.pose = ml_collections.ConfigDict()
+  c.pose.width = 1.0
+  c.pose.channels = (32, 64, 128, 128)
+  c.pose.hidden = 256
+  c.pose.dtype = "float32"
+
+  c.optim = ml_collections.ConfigDict()
+  c.optim.learning_rate = 1e-3
+  c.optim.pose_weight = 1.0
+  c.optim.pose_grad_to_mapper = False
+  c.optim.max_grad_norm = 0.0
+  return c.lock()

@@ -1,0 +1,85 @@
+"""Orbax checkpoints: save -> drop everything -> restore; shape mismatch; model rebuild."""
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxplore.mapping import mapper, pose, projection, train
+from jaxplore.train import checkpoint as ckpt_lib
+
+CAM = projection.CameraConfig(rows=32, width=32)
+LOCAL = projection.LocalMapConfig(size=21)
+
+
+def _cfgs(width=0.125):
+  return (mapper.MapperConfig(width=width, unet_channels=(32, 64, 128), camera=CAM, local=LOCAL),
+          pose.PoseConfig(width=0.25, hidden=32, local=LOCAL))
+
+
+def _sidecar(m, p):
+  return {"mapper": ckpt_lib.config_to_json(m), "pose": ckpt_lib.config_to_json(p)}
+
+
+def _same(a, b):
+  la, lb = jax.tree.leaves(a), jax.tree.leaves(b)
+  assert len(la) == len(lb)
+  for x, y in zip(la, lb):
+    np.testing.assert_array_equal(np.asarray(x), np.asarray(y))
+
+
+def test_save_drop_restore_and_rebuild(tmp_path):
+  m, p = _cfgs()
+  _, state = train.create(jax.random.key(0), m, p)
+  state = state.replace(step=jnp.int32(3))
+  ck = ckpt_lib.Checkpointer(str(tmp_path), max_to_keep=2)
+  for s in (1, 2, 3):
+    ck.save(s, state.replace(step=jnp.int32(s)), _sidecar(m, p))
+  ck.close()
+  del ck                                 # "kill": nothing of the writer survives
+  assert sorted(p.name for p in (tmp_path / "checkpoints").iterdir()) == ["2", "3"]
+
+  _, fresh = train.create(jax.random.key(1), m, p)   # different values, same structure
+  ck = ckpt_lib.Checkpointer(str(tmp_path))
+  assert ck.latest_step() == 3 and ck.all_steps() == [2, 3]
+  restored = ck.restore(fresh)
+  assert int(restored.step) == 3
+  _same(restored.params, state.params)
+  _same(restored.opt_state, state.opt_state)
+  assert ck.read_sidecar()["mapper"]["width"] == 0.125
+  ck.close()
+
+  # The sidecar alone rebuilds the models (no training code, no config file).
+  map_fn, pose_fn, params, side = ckpt_lib.load_mapping_models(str(tmp_path))
+  _same(params, state.params)
+  rgb = jnp.zeros((32, 32, 3), jnp.uint8)
+  depth = jnp.ones((32, 32), jnp.float32)
+  assert map_fn(params["mapper"], rgb, depth).shape == (21, 21, 2)
+  json.dumps(side)
+
+
+def test_wrong_shape_fails_with_paths_and_fix(tmp_path):
+  m, p = _cfgs(width=0.125)
+  _, state = train.create(jax.random.key(0), m, p)
+  ck = ckpt_lib.Checkpointer(str(tmp_path))
+  ck.save(5, state, _sidecar(m, p))
+  m2, p2 = _cfgs(width=0.25)
+  _, other = train.create(jax.random.key(0), m2, p2)
+  with pytest.raises(ckpt_lib.CheckpointMismatchError) as err:
+    ck.restore(other)
+  msg = str(err.value)
+  assert "does not match the model" in msg
+  assert "params/mapper/dec/head/kernel: checkpoint shape (1, 1, 4, 2), model shape " \
+         "(1, 1, 8, 2)" in msg
+  assert "Fix: build the model with the config the checkpoint was written with" in msg
+  assert "sidecar" in msg
+  ck.close()
+
+
+def test_missing_checkpoint(tmp_path):
+  ck = ckpt_lib.Checkpointer(str(tmp_path))
+  assert ck.latest_step() is None
+  with pytest.raises(FileNotFoundError, match="no checkpoint"):
+    ck.restore({"a": jnp.zeros(2)})
+  ck.close()

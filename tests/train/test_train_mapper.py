@@ -1,0 +1,121 @@
+"""The mapper training job on CPU: learning, checkpoints, resume, shape mismatch, NaN stop."""
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxplore.mapping import mapper, pose, projection, train
+from jaxplore.train import checkpoint as ckpt_lib
+from jaxplore.train import config as config_lib
+from jaxplore.train import mapper as job
+from jaxplore.train.logging import read_jsonl
+
+TINY = "configs/mapper/tiny.py"
+# 4 steps = 2 rollouts of 2 robots x 4 steps, 2 updates of 4 samples each.
+SHORT = ["--config.total_steps=4", "--config.checkpoint_every=2", "--config.eval_every=4",
+         "--config.log_every=2"]
+
+
+def _samples(t=2, b=2, side=32, L=21):
+  """A fixed [T, B] batch: random images, a wall band ahead as the map target."""
+  cam = projection.CameraConfig(rows=side, width=side)
+  local = projection.LocalMapConfig(size=L)
+  rng = np.random.default_rng(0)
+  depth = rng.uniform(0.5, 3.0, (t, b, side, side)).astype(np.float32)
+  proj = np.asarray(jax.vmap(jax.vmap(lambda d: projection.project_depth(d, cam, local)))(depth))
+  gt = np.zeros((t, b, L, L, 2), np.float32)
+  gt[..., 1] = 1.0
+  gt[:, :, 3:6, :, 0] = 1.0
+  s = dict(rgb=rng.integers(0, 256, (t, b, side, side, 3), dtype=np.uint8), depth=depth,
+           gt_local=gt, gt_mask=np.ones((t, b, L, L), np.float32), prev_local=proj,
+           sensor_delta=np.tile(np.float32([0.25, 0, 0]), (t, b, 1)),
+           true_delta=np.tile(np.float32([0.22, 0.02, 0.03]), (t, b, 1)),
+           pose_valid=np.ones((t, b), np.float32))
+  return jax.tree.map(jnp.asarray, s), cam, local
+
+
+def test_update_lowers_loss_on_a_fixed_batch():
+  samples, cam, local = _samples()
+  mcfg = mapper.MapperConfig(width=0.125, unet_channels=(32, 64, 128), camera=cam, local=local)
+  pcfg = pose.PoseConfig(width=0.25, hidden=32, local=local)
+  models, state = train.create(jax.random.key(0), mcfg, pcfg)
+  update = job.make_update(models, train.TrainConfig(), batch_size=2)
+  losses = []
+  for i in range(6):
+    state, m = update(state, samples, jax.random.key(i))
+    assert m["loss"].shape == (2,) and bool(np.all(m["params_finite"]))
+    losses.append(float(np.mean(m["loss"])))
+  assert int(state.step) == 12
+  assert losses[-1] < 0.85 * losses[0], losses
+  assert update._cache_size() == 1
+
+
+@pytest.fixture(scope="module")
+def first_run(tmp_path_factory):
+  workdir = str(tmp_path_factory.mktemp("mapper_run"))
+  summary = job.train(config_lib.load_config(TINY, SHORT), workdir, progress=False)
+  return workdir, summary
+
+
+def test_end_to_end_run_logs_validates_and_checkpoints(first_run):
+  workdir, summary = first_run
+  assert summary["step"] == 4
+  for k in ("val/mapper_iou", "val/projection_iou", "val/pose_trans_err_cm",
+            "val/odometry_trans_err_cm"):
+    assert np.isfinite(summary[k]), k
+  ck = ckpt_lib.Checkpointer(workdir)
+  assert ck.all_steps() == [2, 4]
+  side = ck.read_sidecar()
+  assert side["mapper"]["local"]["size"] == 41 and side["config"]["seed"] == 0
+  ck.close()
+  rows = read_jsonl(f"{workdir}/metrics.jsonl")
+  assert [r["step"] for r in rows if "train/loss" in r] == [2, 4]
+  assert [r["step"] for r in rows if "val/mapper_iou" in r] == [4]
+  import os
+  assert os.listdir(f"{workdir}/tb")  # TensorBoard events written
+
+
+def test_wrong_model_for_checkpoint_fails_clearly(first_run):
+  workdir, _ = first_run
+  cfg = config_lib.load_config(TINY, SHORT + ["--config.mapper.width=0.25"])
+  with pytest.raises(ckpt_lib.CheckpointMismatchError,
+                     match=r"(?s)params/mapper/.*checkpoint shape.*model shape.*Fix: build"):
+    job.train(cfg, workdir, progress=False)
+
+
+def test_resume_then_nan_stops_and_keeps_last_good_checkpoint(first_run):
+  workdir, _ = first_run
+  saved = ckpt_lib.Checkpointer(workdir).restore_raw(4)
+
+  # Resume: a new train() call (nothing of the first run's objects is alive) restores step 4
+  # with the saved parameters and continues to 6.
+  cfg = config_lib.load_config(TINY, SHORT + ["--config.total_steps=6"])
+  models, fresh = train.create(jax.random.key(0), *[job.build_configs(cfg)[k]
+                                                     for k in ("mapper", "pose")])
+  restored = ckpt_lib.Checkpointer(workdir).restore(fresh)
+  assert int(restored.step) == 4
+  for path, x in ckpt_lib.flatten(restored).items():
+    np.testing.assert_array_equal(np.asarray(x), saved[path])
+  summary = job.train(cfg, workdir, progress=False)
+  assert summary["step"] == 6
+  rows = read_jsonl(f"{workdir}/metrics.jsonl")
+  assert [r["step"] for r in rows if "train/loss" in r] == [2, 4, 6]
+  ck = ckpt_lib.Checkpointer(workdir)
+  assert ck.all_steps() == [2, 4, 6]
+  good = ck.restore_raw(6)
+  ck.close()
+
+  # lr = inf makes the first update's parameters non-finite: training must stop with a clear
+  # error, and neither that state nor any later one may be written.
+  bad = config_lib.load_config(TINY, SHORT + ["--config.total_steps=10",
+                                             "--config.checkpoint_every=2",
+                                             "--config.optim.learning_rate=inf"])
+  with pytest.raises(FloatingPointError,
+                     match=r"(?s)non-finite loss or parameters at step 7.*NOT saved.*"
+                           r"checkpoints/6.*learning_rate"):
+    job.train(bad, workdir, progress=False)
+  ck = ckpt_lib.Checkpointer(workdir)
+  assert ck.all_steps() == [2, 4, 6]
+  for path, x in ck.restore_raw().items():
+    np.testing.assert_array_equal(x, good[path])
+  ck.close()
