@@ -74,13 +74,16 @@ def measure_jax(family: str, batch: int, steps: int, config: EnvConfig = EnvConf
       a = jax.random.randint(k, (batch,), 0, 3)
       return step_fn(s, a), ()
     s, _ = jax.lax.scan(body, state, jax.random.split(key, steps))
-    return s.pose
+    return s  # the whole state, so XLA cannot drop any of the work as dead code
 
   def render_only(scenes, poses, key):
     def body(p, k):
       p = p + jax.random.normal(k, p.shape) * jnp.array([0.0, 0.0, 0.1])
       out = jax.vmap(functools.partial(render, camera=config.camera))(scenes, p)
-      return p, out["depth"][:, 0, 0]
+      # A checksum of every output, so none of them is dead code.
+      check = sum(jnp.sum(v.astype(jnp.float32), axis=(1, 2) if v.ndim == 3 else (1, 2, 3))
+                  for v in out.values())
+      return p, check
     _, d = jax.lax.scan(body, poses, jax.random.split(key, steps))
     return d
 
@@ -88,7 +91,7 @@ def measure_jax(family: str, batch: int, steps: int, config: EnvConfig = EnvConf
   device = jax.devices()[0].device_kind
   rows = []
   for mode, fn, args in [
-      ("physics", jax.jit(functools.partial(rollout, jax.vmap(env.move))), (state, key)),
+      ("physics", jax.jit(lambda s, k: rollout(jax.vmap(env.move), s, k).pose), (state, key)),
       ("render", jax.jit(render_only), (scenes, state.pose, key)),
       ("full", jax.jit(functools.partial(rollout, jax.vmap(env.step))), (state, key))]:
     compile_s, run_s, temp = _time(fn, *args)
