@@ -109,7 +109,8 @@ def measure_rollout_peer(family: str, batch: int, steps: int, config: EnvConfig,
   models = []
   for i in range(min(batch, DISTINCT_SCENES)):
     scene = jax.tree.map(lambda x: x[i], base)
-    xml = mjcf.apartment_xml(scene, render_geoms=False, robot=config.robot_kwargs())
+    xml = mjcf.apartment_xml(scene, render_geoms=False, robot=config.robot_kwargs(),
+                             all_obstacle_slots=True)
     models.append(mujoco.MjModel.from_xml_string(xml))
   models = [models[i % len(models)] for i in range(batch)]
   nstate = mujoco.mj_stateSize(models[0], mujoco.mjtState.mjSTATE_FULLPHYSICS)

@@ -88,13 +88,16 @@ def _quat_z(yaw: float) -> str:
 
 
 def apartment_xml(scene: types.Scene, *, render_geoms: bool = True, collision_geoms: bool = True,
-                  robot: dict | None = None, offscreen_size: tuple[int, int] = (128, 128)) -> str:
+                  robot: dict | None = None, offscreen_size: tuple[int, int] = (128, 128),
+                  all_obstacle_slots: bool = False) -> str:
   """One apartment (no batch axis) as MJCF.
 
   Render geoms are in group 0 and collide with nothing; collision prisms are in group 3 and
   invisible; the geom *names* encode the slot (`box{i}`, `cyl{i}`, `obstacle{i}`) so ray hits
   can be mapped back to slots. `robot` holds the `robot_xml` keyword arguments (without
-  num_contact_slots) to add the robot, its camera and actuators.
+  num_contact_slots) to add the robot, its camera and actuators. `all_obstacle_slots` keeps
+  parked obstacle slots too (as tiny boxes far below the floor), so every apartment of a
+  family gets a model of the same size, as `mujoco.rollout` needs for a list of models.
   """
   geoms = ['    <geom name="floor" type="plane" size="200 200 0.1" material="plain" '
            'contype="0" conaffinity="0" rgba="0.62 0.52 0.40 1"/>',
@@ -113,10 +116,13 @@ def apartment_xml(scene: types.Scene, *, render_geoms: bool = True, collision_ge
                    f'size="{scene.cyl_radius[i]} {scene.cyl_half_height[i]}" '
                    f'rgba="{rgb[0]} {rgb[1]} {rgb[2]} 1" contype="0" conaffinity="0"/>')
   if collision_geoms:
-    for i in np.flatnonzero(np.asarray(scene.obstacle_half)[:, 0] > 0):
+    used = np.asarray(scene.obstacle_half)[:, 0] > 0
+    for i in (range(len(used)) if all_obstacle_slots else np.flatnonzero(used)):
       c, h = scene.obstacle_center[i], scene.obstacle_half[i]
+      z = OBSTACLE_HALF_HEIGHT if used[i] else types.PARK_Z
+      h = h if used[i] else (0.01, 0.01)
       geoms.append(f'    <geom name="obstacle{i}" type="box" group="3" rgba="0 0 0 0" '
-                   f'pos="{c[0]} {c[1]} {OBSTACLE_HALF_HEIGHT}" '
+                   f'pos="{c[0]} {c[1]} {z}" '
                    f'size="{h[0]} {h[1]} {OBSTACLE_HALF_HEIGHT}" '
                    f'quat="{_quat_z(float(scene.obstacle_yaw[i]))}" contype="1" conaffinity="0"/>')
   body = actuators = ""
