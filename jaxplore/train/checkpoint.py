@@ -182,9 +182,9 @@ class Checkpointer:
     restored = self._manager.restore(step, args=ocp.args.Composite(
         state=ocp.args.StandardRestore(abstract)))["state"]
     flat = _unnest(restored)
-    leaves, treedef = jax.tree_util.tree_flatten(like)
-    paths = list(target_flat)
-    return jax.tree_util.tree_unflatten(treedef, [flat[p] for p in paths])
+    treedef = jax.tree_util.tree_structure(like)
+    # flatten() walks leaves in treedef order, so its keys line up with the treedef.
+    return jax.tree_util.tree_unflatten(treedef, [flat[p] for p in target_flat])
 
   def restore_raw(self, step: int | None = None) -> dict[str, np.ndarray]:
     """{path: array} as saved, with no target (for tools that only need some arrays)."""
@@ -259,7 +259,7 @@ def load_mapping_models(workdir: str, step: int | None = None):
     saved = {p: (tuple(np.shape(x)), str(x.dtype)) for p, x in raw.items()
              if p.startswith("params/")}
     check_compatible(saved, _signature(target), where)
-    leaves, treedef = jax.tree_util.tree_flatten(like)
+    treedef = jax.tree_util.tree_structure(like)
     params = jax.tree_util.tree_unflatten(treedef, [jax.numpy.asarray(raw[p]) for p in target])
   finally:
     ckpt.close()

@@ -22,7 +22,6 @@ never saved, so the latest checkpoint is the last good one.
 from __future__ import annotations
 
 import json
-import math
 import os
 import time
 from typing import Any
