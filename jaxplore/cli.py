@@ -13,7 +13,8 @@ def _explore(a):
   from jaxplore.explore import ExploreArgs, explore
   summary = explore(ExploreArgs(family=a.family, split=a.split, index=a.index, steps=a.steps,
                                 seed=a.seed, out=a.out, noise=a.noise,
-                                frame_every=a.frame_every))
+                                frame_every=a.frame_every,
+                                mapper_checkpoint=a.mapper_checkpoint))
   print(json.dumps({k: v for k, v in summary.items() if k != "report"}, indent=2))
   print(f"report: {summary['report']}")
 
@@ -52,6 +53,10 @@ def main(argv=None):
                  help="actuation/odometry noise multiplier (0 = noise-free)")
   e.add_argument("--frame-every", type=int, default=50, help="steps between report frames")
   e.add_argument("--out", default=None, help="report folder (default runs/explore-<time>)")
+  e.add_argument("--mapper-checkpoint", default="auto", metavar="DIR",
+                 help="mapper + pose estimator weights: a `jaxplore train mapper` workdir; "
+                      "'auto' (default) uses weights/mapper/ if it holds a checkpoint, else "
+                      "the geometric mapper with raw odometry; 'none' forces the latter")
   e.set_defaults(fn=_explore)
 
   s = sub.add_parser("scene", help="write an apartment's floor plan and rendered views")
@@ -61,6 +66,18 @@ def main(argv=None):
   s.add_argument("--views", type=int, default=4, help="number of rendered views")
   s.add_argument("--out", required=True, help="output folder")
   s.set_defaults(fn=_scene)
+
+  d = sub.add_parser("data", help="generate datasets (views: described views for captioning)")
+  dsub = d.add_subparsers(dest="dataset", required=True)
+  dv = dsub.add_parser("views", help="rendered robot views + 5 ground-truth captions each, "
+                       "as a COCO-format folder (images/*.png, captions.json)")
+  dv.add_argument("--split", default="train", choices=["train", "val", "test"])
+  dv.add_argument("--count", type=int, required=True, help="number of views (images)")
+  dv.add_argument("--out", required=True, help="output folder")
+  dv.add_argument("--family", default="small", choices=["small", "large"])
+  dv.add_argument("--size", type=int, default=224, help="image side, pixels")
+  dv.add_argument("--seed", type=int, default=0, help="dataset seed (poses, captions)")
+  dv.set_defaults(fn=lambda a: __import__("jaxplore.caption.views", fromlist=["cli"]).cli(a))
 
   t = sub.add_parser("train", help="train a part (mapper: the mapper + pose estimator)")
   tsub = t.add_subparsers(dest="part", required=True)
@@ -85,6 +102,17 @@ def main(argv=None):
   be.add_argument("--csv", default=None, help="append rows to this CSV")
   be.add_argument("--json", action="store_true", help="print machine-readable results")
   be.set_defaults(fn=lambda a: __import__("jaxplore.bench.env", fromlist=["main"]).main(a))
+  bm = bsub.add_parser("mapper", help="frames/s + MFU: mapping inference and its train step")
+  bm.add_argument("--batch", default="1,16,256", help="comma-separated batch sizes")
+  bm.add_argument("--steps", type=int, default=20, help="timed steps per measurement")
+  bm.add_argument("--width", type=float, default=1.0, help="model channel multiplier")
+  bm.add_argument("--modes", default="geometric,neural,train",
+                  help="comma-separated subset of geometric,neural,train")
+  bm.add_argument("--dtype", default="float32", choices=["float32", "bfloat16"],
+                  help="mapper / pose compute dtype")
+  bm.add_argument("--csv", default=None, help="append rows to this CSV")
+  bm.add_argument("--json", action="store_true", help="print machine-readable results")
+  bm.set_defaults(fn=lambda a: __import__("jaxplore.bench.mapper", fromlist=["main"]).main(a))
 
   a, unknown = p.parse_known_args(argv)
   if unknown:

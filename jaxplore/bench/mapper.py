@@ -1,0 +1,280 @@
+"""`jaxplore bench mapper`: frames/s and MFU of the mapping pipeline and its training step.
+
+Modes (each row one batch size B):
+  geometric  depth projection + raw-odometry pose + registration (`navigator_maps.map_step`
+             without weights): the classical pipeline `jaxplore explore` runs by default;
+  neural     mapper + pose estimator + registration (randomly initialised weights of the
+             shipped architecture at `--width`; speed does not depend on the values);
+  train      `mapping.train.make_train_step` (mapper + pose estimator, forward + backward +
+             Adam), B samples per step.
+Inference runs `--steps` steps of the vmapped `map_step` in ONE jitted `lax.scan`; training
+runs `--steps` calls of the jitted, donated train step. Compilation is timed apart, one
+warm-up run follows, then the timed run ends in `block_until_ready`.
+
+FLOPs are XLA's (`jitted.lower(...).compile().cost_analysis()['flops']`) for ONE step of the
+batch (cost analysis counts a while-loop body once; `_loop_trip_factor` checks it), / B.
+MFU = achieved FLOP/s / peak dense bf16 FLOP/s of the device (`PEAK_BF16`); on a device not in
+the table (CPU included) MFU is null and the row says why. In float32 the bf16 peak is not
+reachable, so compare MFU between rows of the same dtype.
+
+The observation is one rendered view of a validation apartment, tiled over the batch; each
+step perturbs it by the step index, so XLA cannot hoist the mapper out of the loop.
+"""
+from __future__ import annotations
+
+import csv
+import datetime
+import functools
+import json
+import math
+import os
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from jaxplore.bench.env import _commit
+from jaxplore.mapping import mapper as mapper_lib
+from jaxplore.mapping import navigator_maps
+from jaxplore.mapping import pose as pose_lib
+from jaxplore.mapping import registration
+from jaxplore.mapping import train as train_lib
+
+MODES = ("geometric", "neural", "train")
+
+# Peak dense bf16 FLOP/s per device kind (vendor datasheets, without sparsity). Matched by
+# substring of `device.device_kind`, first hit wins (so PCIe before the SXM default).
+PEAK_BF16 = (
+    ("H100 PCIe", 756e12),
+    ("H100", 989e12),     # SXM
+    ("H200", 989e12),
+    ("A100", 312e12),
+)
+
+
+def peak_flops(device_kind: str) -> float | None:
+  """Peak dense bf16 FLOP/s of a device kind, or None if unknown (CPU)."""
+  for name, peak in PEAK_BF16:
+    if name.lower() in device_kind.lower():
+      return peak
+  return None
+
+
+def _flops(compiled) -> float | None:
+  """XLA's FLOP count of a compiled program (None if the backend gives none)."""
+  try:
+    cost = compiled.cost_analysis()
+  except Exception:  # some backends do not implement it: report null, never a guess
+    return None
+  if isinstance(cost, (list, tuple)):
+    cost = cost[0] if cost else None
+  f = (cost or {}).get("flops")
+  return float(f) if f is not None and f >= 0 else None
+
+
+@functools.lru_cache(maxsize=None)
+def _loop_trip_factor(steps: int) -> float:
+  """How many times cost analysis counts a `steps`-long scan's body (1 or `steps`).
+
+  Measured on a 64 x 64 matmul scan (milliseconds), so a later XLA that starts multiplying
+  by the trip count does not silently inflate the FLOPs.
+  """
+  x = jnp.ones((64, 64), jnp.float32)
+  def scan(n):
+    f = jax.jit(lambda x: jax.lax.scan(lambda c, _: (c @ c, None), x, None, length=n)[0])
+    return _flops(f.lower(x).compile())
+  one, many = scan(1), scan(max(steps, 2))
+  if not one or not many:
+    return 1.0
+  return float(steps) if many > 1.5 * one else 1.0
+
+
+def _observation(camera) -> dict:
+  """One rendered view (rgb [H,W,3] uint8, depth [H,W] m) and its GT local map target."""
+  from jaxplore.scenes import generate
+  from jaxplore.sim.render import render
+  scene = jax.tree.map(jnp.asarray, generate.generate_scene("small", "val", 0))
+  pose = scene.start_pose[0]
+  obs = jax.jit(render, static_argnums=2)(scene, pose, camera)
+  gt_local, gt_mask = jax.jit(registration.crop_gt_local_map, static_argnums=2)(
+      scene.occupancy, pose, navigator_maps.NavMapConfig().local)
+  return dict(rgb=obs["rgb"], depth=obs["depth"], gt_local=gt_local, gt_mask=gt_mask)
+
+
+def _tile(x: jax.Array, b: int) -> jax.Array:
+  return jnp.broadcast_to(x, (b,) + x.shape)
+
+
+def _models(width: float, dtype: str, key):
+  mcfg = mapper_lib.MapperConfig(width=width, dtype=dtype)
+  pcfg = pose_lib.PoseConfig(width=width, dtype=dtype)
+  return train_lib.create(key, mcfg, pcfg)
+
+
+def _time_compiled(compiled, args, steps_per_call: int, calls: int = 1):
+  """Warm-up once, then `calls` timed calls; returns seconds per step."""
+  jax.block_until_ready(compiled(*args))
+  t = time.perf_counter()
+  for _ in range(calls):
+    out = compiled(*args)
+  jax.block_until_ready(out)
+  return (time.perf_counter() - t) / (steps_per_call * calls)
+
+
+def measure_inference(mode: str, batch: int, steps: int, width: float, dtype: str,
+                      obs: dict, models=None, params=None) -> dict:
+  """One row: frames/s of `steps` vmapped map_steps in one jitted scan at batch `batch`."""
+  cfg = navigator_maps.NavMapConfig()
+  map_fn = pose_fn = None
+  if mode == "neural":
+    map_fn, pose_fn = train_lib.make_apply(models)
+  else:
+    params = None
+  step = jax.vmap(functools.partial(navigator_maps.map_step, cfg=cfg, map_fn=map_fn,
+                                    pose_fn=pose_fn), in_axes=(0, 0, 0, None))
+  rgb, depth = _tile(obs["rgb"], batch), _tile(obs["depth"], batch)
+  ms0 = jax.vmap(navigator_maps.init_map_state, in_axes=(0, None))(
+      jnp.zeros((batch, 3), jnp.float32), cfg)
+  # A forward step of 0.25 m and a 10-degree turn every step: registration moves every time.
+  odo = jnp.cumsum(jnp.tile(jnp.array([0.05, 0.0, 0.17], jnp.float32),
+                            (steps, batch, 1)), axis=0)
+
+  def one(ms, rgb, depth, odo_t, t, params):
+    # Perturbing by t keeps the mapper inside the loop (no loop-invariant hoisting).
+    d = depth * (1.0 + 1e-4 * t.astype(jnp.float32))
+    r = rgb ^ (t & 1).astype(jnp.uint8)
+    return step(ms, dict(rgb=r, depth=d), odo_t, params)
+
+  def rollout(ms, rgb, depth, odo, params):
+    def body(ms, xs):
+      odo_t, t = xs
+      ms = one(ms, rgb, depth, odo_t, t, params)
+      return ms, ms.pose[:, 0]
+    return jax.lax.scan(body, ms, (odo, jnp.arange(steps, dtype=jnp.int32)))
+
+  t0 = time.perf_counter()
+  compiled = jax.jit(rollout).lower(ms0, rgb, depth, odo, params).compile()
+  compile_s = time.perf_counter() - t0
+  # XLA's cost analysis (jax 0.10 / CPU) counts a while-loop body once, so the compiled
+  # scan's FLOPs are one step's; `_loop_trip_factor` checks that on this backend.
+  flops = _flops(compiled)
+  if flops is not None and steps > 1:
+    flops /= _loop_trip_factor(steps)
+  sec = _time_compiled(compiled, (ms0, rgb, depth, odo, params), steps)
+  return _row(mode, batch, steps, width, dtype, sec, compile_s, flops,
+              registration.global_map_bytes(cfg.global_))
+
+
+def measure_train(batch: int, steps: int, width: float, dtype: str, obs: dict,
+                  models, state) -> dict:
+  """One row: samples/s of the jitted mapper + pose train step at batch `batch`.
+
+  `state` (train_lib.TrainState) is copied first: the step donates its input.
+  """
+  state = jax.tree.map(jnp.copy, state)
+  b = {
+      "rgb": _tile(obs["rgb"], batch), "depth": _tile(obs["depth"], batch),
+      "gt_local": _tile(obs["gt_local"], batch), "gt_mask": _tile(obs["gt_mask"], batch),
+      "prev_local": _tile(obs["gt_local"], batch),
+      "sensor_delta": jnp.tile(jnp.array([0.24, 0.01, 0.0], jnp.float32), (batch, 1)),
+      "true_delta": jnp.tile(jnp.array([0.25, 0.0, 0.0], jnp.float32), (batch, 1)),
+  }
+  b = jax.tree.map(jnp.array, b)  # materialise the broadcasts (a real batch is dense)
+  train_step = train_lib.make_train_step(models)
+  t0 = time.perf_counter()
+  compiled = train_step.lower(state, b).compile()
+  compile_s = time.perf_counter() - t0
+  flops = _flops(compiled)
+  state, m = compiled(state, b)  # warm-up (the state is donated: thread it through)
+  jax.block_until_ready(m)
+  t = time.perf_counter()
+  for _ in range(steps):
+    state, m = compiled(state, b)
+  jax.block_until_ready((state, m))
+  sec = (time.perf_counter() - t) / steps
+  if not math.isfinite(float(m["loss"])):
+    raise FloatingPointError(f"train step at batch {batch}: non-finite loss {m['loss']}")
+  return _row("train", batch, steps, width, dtype, sec, compile_s, flops, None)
+
+
+def _row(mode, batch, steps, width, dtype, sec_per_step, compile_s, flops, map_bytes) -> dict:
+  device = jax.devices()[0].device_kind
+  fps = batch / sec_per_step
+  per_frame = flops / batch if flops is not None else None
+  achieved = per_frame * fps if per_frame is not None else None
+  peak = peak_flops(device)
+  mfu = achieved / peak if (achieved is not None and peak is not None) else None
+  note = ""
+  if peak is None:
+    note = f"no peak FLOP/s known for device kind {device!r} (CPU): MFU not reported"
+  elif achieved is None:
+    note = "XLA gave no FLOP count: MFU not reported"
+  elif dtype != "bfloat16":
+    note = f"{dtype} compute against the bf16 dense peak"
+  return dict(impl="jax", mode=mode, batch=batch, steps=steps, width=width, dtype=dtype,
+              frames_per_s=fps, step_ms=1e3 * sec_per_step, compile_s=compile_s,
+              flops_per_frame=per_frame, achieved_flops_per_s=achieved, peak_flops_per_s=peak,
+              mfu=mfu, mfu_note=note, map_bytes_per_env=map_bytes, device=device)
+
+
+def _fmt(x, spec):
+  return "null" if x is None else format(x, spec)
+
+
+def main(a) -> list[dict]:
+  batches = [int(b) for b in str(a.batch).split(",") if b.strip()]
+  if not batches or min(batches) < 1:
+    raise ValueError(f"--batch={a.batch!r} must list positive batch sizes, e.g. 1,16,256")
+  if a.steps < 1:
+    raise ValueError(f"--steps={a.steps} must be >= 1")
+  if not a.width > 0:
+    raise ValueError(f"--width={a.width} must be > 0 (1.0 = the paper's sizes)")
+  modes = [m for m in str(getattr(a, "modes", ",".join(MODES))).split(",") if m]
+  bad = [m for m in modes if m not in MODES]
+  if bad:
+    raise ValueError(f"--modes: unknown {bad}; choose from {','.join(MODES)}")
+  dtype = getattr(a, "dtype", "float32")
+  obs = _observation(navigator_maps.NavMapConfig().camera)
+  models = state = None
+  if "neural" in modes or "train" in modes:  # built once (init compiles are not free on CPU)
+    models, state = _models(a.width, dtype, jax.random.key(0))
+  rows = []
+  print(f"{'mode':>9} {'B':>5} {'frames/s':>12} {'ms/step':>9} {'compile s':>9} "
+        f"{'GFLOP/frame':>11} {'TFLOP/s':>8} {'MFU':>7}", flush=True)
+  for mode in modes:
+    for b in batches:
+      try:
+        if mode == "train":
+          r = measure_train(b, a.steps, a.width, dtype, obs, models, state)
+        else:
+          r = measure_inference(mode, b, a.steps, a.width, dtype, obs, models,
+                                None if state is None else state.params)
+      except Exception as err:  # e.g. out of device memory at a large batch: report, go on
+        print(f"{mode} batch {b}: failed: {type(err).__name__}: {str(err)[:300]}", flush=True)
+        continue
+      rows.append(r)
+      gf = None if r["flops_per_frame"] is None else r["flops_per_frame"] / 1e9
+      tf = None if r["achieved_flops_per_s"] is None else r["achieved_flops_per_s"] / 1e12
+      print(f"{mode:>9} {b:>5} {r['frames_per_s']:>12,.1f} {r['step_ms']:>9.2f} "
+            f"{r['compile_s']:>9.1f} {_fmt(gf, '11.3f')} {_fmt(tf, '8.3f')} "
+            f"{_fmt(r['mfu'], '7.2%')}", flush=True)
+  if rows and rows[0]["mfu_note"]:
+    print(f"note: {rows[0]['mfu_note']}")
+  stamp = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
+  command = "jaxplore bench mapper " + " ".join(
+      f"--{k}={getattr(a, k)}" for k in ("batch", "steps", "width", "modes", "dtype")
+      if hasattr(a, k))
+  commit = _commit()
+  for r in rows:
+    r.update(date=stamp, commit=commit, command=command)
+  if a.csv and rows:
+    new = not os.path.exists(a.csv)
+    with open(a.csv, "a", newline="") as f:
+      w = csv.DictWriter(f, fieldnames=list(rows[0]))
+      if new:
+        w.writeheader()
+      w.writerows(rows)
+  if a.json:
+    print(json.dumps(rows, indent=1))
+  return rows

@@ -1,0 +1,118 @@
+"""The navigator's per-step mapping pipeline, for ONE agent: local map -> pose -> global map.
+
+Per step t (the paper's Navigator; conventions of `projection`, `registration`, `pose`):
+  1. local map l_t [L, L, 2] float32 probabilities: the neural mapper's sigmoid output when
+     weights are given (`map_fn(params['mapper'], rgb, depth)`), else the geometric
+     projection of the depth (`projection.project_depth`, no parameters);
+  2. sensor delta Delta'_t = geometry.relative(omega'_{t-1}, omega'_t) from two odometry
+     readings (any fixed frame: the world frame of `sim.env.State.odometry` is fine, since a
+     relative pose does not depend on the frame); the pose estimator corrects it when weights
+     are given (`pose_fn(params['pose'], l_{t-1}, l_t, Delta'_t)`), else Delta_t = Delta'_t;
+  3. Eq. 1: omega_t = compose(omega_{t-1}, Delta_t), omega_0 = (0, 0, 0), the map centre;
+  4. l_t is registered into the global map [M, M, 2] (uint8 by default) at omega_t.
+The first call after `init_map_state` (step 0) registers l_0 at omega_0 without moving: there
+is no previous local map to compare with, so the pose estimator is not consulted.
+
+Pure and jittable; `jax.vmap(functools.partial(map_step, cfg=..., map_fn=..., pose_fn=...),
+in_axes=(0, 0, 0, None))` batches it (parameters shared). The configs and the two model
+functions are static (close over them); only arrays cross jit / vmap / scan.
+"""
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Callable
+
+import jax
+import jax.numpy as jnp
+from flax import struct
+
+from jaxplore.mapping import geometry
+from jaxplore.mapping.projection import CameraConfig, LocalMapConfig, project_depth
+from jaxplore.mapping.registration import GlobalMapConfig, init_global_map, register_local_map
+
+# map_fn(mapper_params, rgb [H,W,3] uint8, depth [H,W] m) -> [L, L, 2] probabilities;
+# pose_fn(pose_params, prev_local, local, sensor_delta [3]) -> corrected delta [3]
+# (`mapping.train.make_apply`, `train.checkpoint.load_mapping_models`).
+MapFn = Callable[[Any, jax.Array, jax.Array], jax.Array]
+PoseFn = Callable[[Any, jax.Array, jax.Array, jax.Array], jax.Array]
+
+
+@dataclasses.dataclass(frozen=True)
+class NavMapConfig:
+  """Geometry of the pipeline: camera, local map and global map (same cell size)."""
+  camera: CameraConfig = CameraConfig()
+  local: LocalMapConfig = LocalMapConfig()
+  global_: GlobalMapConfig = GlobalMapConfig()
+
+  def __post_init__(self):
+    if abs(self.local.cell_size - self.global_.cell_size) > 1e-9:
+      raise ValueError(f"local cell_size {self.local.cell_size} m != global cell_size "
+                       f"{self.global_.cell_size} m: registration needs equal cells")
+
+
+@struct.dataclass
+class MapState:
+  """One agent's mapping memory (add a leading [B] axis under vmap).
+
+  Attributes:
+    global_map: [M, M, 2] stored global map (obstacle, explored), dtype of the storage.
+    pose: [3] float32 estimated pose omega_t in the global-map frame (x m, y m, yaw rad).
+    prev_local: [L, L, 2] float32 l_{t-1} probabilities (zeros before the first step).
+    prev_odometry: [3] float32 the odometry reading omega'_{t-1} (the sensor's own frame).
+    step: [] int32 number of map_step calls so far.
+  """
+  global_map: jax.Array
+  pose: jax.Array
+  prev_local: jax.Array
+  prev_odometry: jax.Array
+  step: jax.Array
+
+
+def init_map_state(odometry: jax.Array, cfg: NavMapConfig = NavMapConfig()) -> MapState:
+  """An empty map at omega_0 = (0, 0, 0); `odometry` [3] is the reading at t = 0."""
+  L = cfg.local.size
+  return MapState(global_map=init_global_map(cfg.global_),
+                  pose=jnp.zeros(3, jnp.float32),
+                  prev_local=jnp.zeros((L, L, 2), jnp.float32),
+                  prev_odometry=jnp.asarray(odometry, jnp.float32),
+                  step=jnp.int32(0))
+
+
+def local_map(obs: dict, params: Any = None, *, cfg: NavMapConfig = NavMapConfig(),
+              map_fn: MapFn | None = None) -> jax.Array:
+  """l_t [L, L, 2] float32: the mapper's probabilities, or the depth projection without one."""
+  if map_fn is not None and params is not None:
+    return map_fn(params["mapper"], obs["rgb"], obs["depth"]).astype(jnp.float32)
+  return project_depth(obs["depth"], cfg.camera, cfg.local)
+
+
+def map_step(state: MapState, obs: dict, odometry: jax.Array, params: Any = None, *,
+             cfg: NavMapConfig = NavMapConfig(), map_fn: MapFn | None = None,
+             pose_fn: PoseFn | None = None) -> MapState:
+  """One mapping step (module docstring).
+
+  Args:
+    state: the mapping memory after step t-1 (or `init_map_state`).
+    obs: {'rgb': [H, W, 3] uint8, 'depth': [H, W] float32 z-depth m (0 = no return), ...}
+      the observation at t (extra keys ignored).
+    odometry: [3] float32 pose-sensor reading omega'_t (x m, y m, yaw rad).
+    params: None (geometric mapper, raw odometry) or {'mapper': ..., 'pose': ...}; a part
+      is used only if its function (map_fn / pose_fn) is given too.
+    cfg: geometry; map_fn, pose_fn: the models' pure apply functions (static).
+
+  Returns:
+    The state after step t: global map with l_t registered at omega_t.
+  """
+  odometry = jnp.asarray(odometry, jnp.float32)
+  local = local_map(obs, params, cfg=cfg, map_fn=map_fn)
+  sensor_delta = geometry.relative(state.prev_odometry, odometry)
+  if pose_fn is not None and params is not None:
+    delta = pose_fn(params["pose"], state.prev_local, local, sensor_delta)
+  else:
+    delta = sensor_delta
+  # Step 0 registers l_0 at omega_0: no previous map, no motion.
+  delta = jnp.where(state.step > 0, delta, 0.0).astype(jnp.float32)
+  pose = geometry.compose(state.pose, delta)
+  global_map = register_local_map(state.global_map, local, pose, cfg.local, cfg.global_)
+  return MapState(global_map=global_map, pose=pose, prev_local=local,
+                  prev_odometry=odometry, step=state.step + 1)

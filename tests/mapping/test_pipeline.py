@@ -1,0 +1,101 @@
+"""The per-step mapping pipeline (`navigator_maps.map_step`) on GT-consistent inputs.
+
+A short noise-free scripted rollout in a small validation apartment: with true depth and exact
+odometry the estimated pose must equal the true one (map frame) and the global map must agree
+with the ground-truth occupancy over the area the agent saw.
+"""
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from jaxplore.mapping import geometry, metrics, navigator_maps as nm, registration as reg
+
+generate = pytest.importorskip("jaxplore.scenes.generate")
+env_lib = pytest.importorskip("jaxplore.sim.env")
+scripted = pytest.importorskip("jaxplore.nav.scripted")
+
+STEPS = 40
+
+
+@pytest.fixture(scope="module")
+def rollout():
+  """(scene, start pose, true map-frame poses [T+1, 3], final MapState, explored [G, G])."""
+  scene = jax.tree.map(jnp.asarray, generate.generate_scene("small", "val", 0))
+  env = env_lib.LocoBotEnv(env_lib.EnvConfig(noise=env_lib.NoiseConfig(scale=0.0)))
+  cfg = nm.NavMapConfig(camera=env.config.camera)
+  step = functools.partial(nm.map_step, cfg=cfg)
+
+  @jax.jit
+  def run(key):
+    st = env.reset(key, scene)
+    ms = step(nm.init_map_state(st.odometry, cfg), st.obs, st.odometry)
+
+    def body(c, k):
+      st, ps, ms = c
+      action, ps = scripted.act(ps, st.obs["depth"], k, env.config.camera)
+      st = env.step(st, action)
+      ms = step(ms, st.obs, st.odometry)
+      return (st, ps, ms), (st.pose, ms.pose)
+
+    start = st.pose
+    (st, _, ms), (poses, est) = jax.lax.scan(body, (st, scripted.init(), ms),
+                                             jax.random.split(key, STEPS))
+    return start, poses, est, ms, st.explored
+
+  start, poses, est, ms, explored = run(jax.random.PRNGKey(0))
+  return scene, start, poses, est, ms, explored, cfg
+
+
+def test_noise_free_odometry_gives_exact_pose(rollout):
+  _, start, poses, est, ms, _, _ = rollout
+  true = geometry.world_to_map_pose(poses, start)
+  assert float(jnp.max(jnp.linalg.norm(est[:, :2] - true[:, :2], axis=-1))) < 1e-3
+  assert float(jnp.max(jnp.abs(geometry.wrap_angle(est[:, 2] - true[:, 2])))) < 1e-4
+  assert int(ms.step) == STEPS + 1
+  # The robot moved: the test is not passing on a standstill.
+  assert float(jnp.linalg.norm(true[-1, :2])) > 0.5
+
+
+def test_global_map_matches_ground_truth(rollout):
+  scene, start, _, _, ms, explored, cfg = rollout
+  assert ms.global_map.dtype == jnp.uint8
+  gt = reg.gt_occupancy_to_global(scene.occupancy, start, cfg.global_)
+  # The env's GT explored grid (true depth, ray-traced) moved into the map frame: where the
+  # agent looked. The projection leaves cells it has no floor point for unknown (the floor is
+  # out of view within ~0.9 m of the camera, obstacle interiors are hidden), so the map is
+  # judged where it claims knowledge inside the seen area, and its coverage separately.
+  seen = reg.gt_occupancy_to_global(explored.astype(jnp.uint8), start, cfg.global_) > 0
+  known = reg.decode_map(ms.global_map)[..., 1] > 0.5
+  q = metrics.map_quality(ms.global_map, gt, cfg.global_.cell_size, valid=seen & known)
+  assert float(q["iou"]) > 0.7, q            # 0.82 at the time of writing
+  assert float(q["iou_free"]) > 0.9, q       # 0.97
+  assert float(q["iou_occupied"]) > 0.5, q   # 0.67: walls are 1-2 cells thin
+  assert float(jnp.sum(seen & known)) > 0.4 * float(jnp.sum(seen))
+  area = metrics.area_seen(ms.global_map[..., 1], gt, cfg.global_.cell_size)
+  assert float(area["as_m2"]) > 5.0
+  # Nothing mapped outside the apartment (sign/axis slips would put it there).
+  assert float(jnp.mean((gt[known] != 0).astype(jnp.float32))) > 0.97
+
+
+def test_vmap_matches_single_agent():
+  """Two agents under vmap equal two single calls (the neural path under vmap is covered by
+  tests/test_explore_mapping.py's bench run)."""
+  cfg = nm.NavMapConfig()
+  depth = jax.random.uniform(jax.random.key(1), (2, 128, 128), minval=0.5, maxval=4.0)
+  obs = dict(rgb=jnp.zeros((2, 128, 128, 3), jnp.uint8), depth=depth)
+  odo0 = jnp.array([[0.0, 0.0, 0.0], [1.0, 2.0, 0.5]])
+  odo1 = geometry.compose(odo0, jnp.array([[0.25, 0.0, 0.0], [0.0, 0.0, 0.17]]))
+  single = jax.jit(functools.partial(nm.map_step, cfg=cfg))
+  step = jax.jit(jax.vmap(functools.partial(nm.map_step, cfg=cfg)))
+  ms = jax.vmap(nm.init_map_state, in_axes=(0, None))(odo0, cfg)
+  ms = step(step(ms, obs, odo0), obs, odo1)
+  np.testing.assert_allclose(ms.pose, [[0.25, 0.0, 0.0], [0.0, 0.0, 0.17]], atol=1e-5)
+  for b in range(2):
+    ob = jax.tree.map(lambda x: x[b], obs)
+    m1 = nm.init_map_state(odo0[b], cfg)
+    m1 = single(single(m1, ob, odo0[b]), ob, odo1[b])
+    np.testing.assert_allclose(m1.pose, ms.pose[b], atol=1e-5)
+    np.testing.assert_array_equal(m1.global_map, ms.global_map[b])

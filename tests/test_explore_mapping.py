@@ -1,0 +1,63 @@
+"""`jaxplore explore` maps inside its rollout; `jaxplore bench mapper` runs on CPU."""
+import argparse
+import json
+import math
+import os
+
+import pytest
+
+from jaxplore.explore import ExploreArgs, explore
+
+NEW_KEYS = ("map_iou", "map_iou_free", "map_iou_occupied", "map_acc_m2", "map_as_m2",
+            "map_as_percent", "pose_final_m", "pose_mean_m", "pose_final_deg", "pose_mean_deg",
+            "odometry_final_m", "odometry_mean_m", "odometry_final_deg", "odometry_mean_deg")
+
+
+def test_explore_reports_map_and_pose_metrics(tmp_path):
+  out = str(tmp_path / "ep")
+  summary = explore(ExploreArgs(steps=20, chunk=10, frame_every=10, out=out,
+                                mapper_checkpoint="none"))
+  with open(os.path.join(out, "episode.json")) as f:
+    ep = json.load(f)
+  for k in NEW_KEYS:
+    assert k in ep and math.isfinite(ep[k]), k
+  assert 0.0 < ep["map_iou"] <= 1.0 and 0.0 <= ep["map_iou_occupied"] <= 1.0
+  assert 0.0 < ep["map_acc_m2"] <= ep["apartment_area_m2"]
+  assert 1.0 < ep["map_as_m2"] <= ep["apartment_area_m2"]
+  assert 0.0 < ep["map_as_percent"] <= 100.0
+  # Raw odometry is the estimate when no pose estimator is loaded; noise makes it drift a bit.
+  assert ep["pose_final_m"] == ep["odometry_final_m"]
+  assert 0.0 < ep["pose_final_m"] < 1.0 and 0.0 <= ep["pose_mean_deg"] < 30.0
+  assert ep["mapper"].startswith("geometric")
+  for name in ("maps.png", "trajectories.png", "report.html"):
+    assert os.path.getsize(os.path.join(out, name)) > 1000, name
+  html = open(os.path.join(out, "report.html")).read()
+  assert "maps.png" in html and "trajectories.png" in html
+  assert summary["map_iou"] == ep["map_iou"]
+
+
+def test_explore_refuses_a_missing_checkpoint(tmp_path):
+  with pytest.raises(ValueError, match="mapper-checkpoint"):
+    explore(ExploreArgs(steps=1, out=str(tmp_path / "x"),
+                        mapper_checkpoint=str(tmp_path / "nothing")))
+
+
+def test_bench_mapper_runs_on_cpu(tmp_path):
+  from jaxplore.bench import mapper as bench
+  csv_path = str(tmp_path / "b.csv")
+  rows = bench.main(argparse.Namespace(batch="1", steps=1, width=0.125,
+                                       modes="geometric,neural,train", dtype="float32",
+                                       csv=csv_path, json=False))
+  assert [r["mode"] for r in rows] == ["geometric", "neural", "train"]
+  for r in rows:
+    assert math.isfinite(r["frames_per_s"]) and r["frames_per_s"] > 0
+    assert math.isfinite(r["compile_s"])
+    assert r["flops_per_frame"] is None or r["flops_per_frame"] > 0
+    assert r["mfu"] is None and "MFU" in r["mfu_note"]   # CPU: no peak in the table
+    assert r["commit"] and r["device"]
+  neural = rows[1]["flops_per_frame"]
+  assert neural is None or neural > rows[0]["flops_per_frame"]
+  assert open(csv_path).read().count("\n") == 4
+  assert bench.peak_flops("NVIDIA H100 80GB HBM3") == 989e12
+  assert bench.peak_flops("NVIDIA H200") == 989e12
+  assert bench.peak_flops("cpu") is None
