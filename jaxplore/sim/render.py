@@ -83,12 +83,27 @@ def _cylinder_intervals(scene: types.Scene, eye, horizontal, slope):
 
 
 def _nearest(h_in, h_out, v_in, v_out):
-  """Nearest positive hit per pixel over slots: (t [H, W], slot [H, W], entered_by_z [H, W])."""
+  """Nearest positive hit per pixel over slots: (t [H, W] exact, slot [H, W]).
+
+  One integer min-reduction finds depth and slot together: for t >= 0 the float32 bit
+  pattern orders like the float, so the low ceil(log2 S) mantissa bits are replaced by the
+  slot index and the minimum of the packed words carries both (a variadic argmin reduction is
+  about twice the work on GPU). Packing perturbs t by < 2^-(23 - bits) relative (< 1 mm at
+  10 m for 448 slots), so only the slot is taken from it; t is then recomputed exactly.
+  """
+  slots = h_in.shape[-1]
+  bits = max(1, int(np.ceil(np.log2(slots))))
+  low = (1 << bits) - 1
   t_in = jnp.maximum(h_in[None], v_in[:, None])        # [H, W, S] (fused, never stored on GPU)
   t_out = jnp.minimum(h_out[None], v_out[:, None])
   t = jnp.where((t_in <= t_out) & (t_in > 0.0), t_in, _BIG)
-  slot = jnp.argmin(t, axis=-1)
-  return jnp.min(t, axis=-1), slot
+  packed = (jax.lax.bitcast_convert_type(t, jnp.int32) & ~low) | jnp.arange(slots, dtype=jnp.int32)
+  slot = jnp.min(packed, axis=-1) & low
+  rows, cols = jnp.arange(v_in.shape[0])[:, None], jnp.arange(h_in.shape[0])[None, :]
+  t_in_best = jnp.maximum(h_in[cols, slot], v_in[rows, slot])
+  t_out_best = jnp.minimum(h_out[cols, slot], v_out[rows, slot])
+  hit = (t_in_best <= t_out_best) & (t_in_best > 0.0)
+  return jnp.where(hit, t_in_best, _BIG), slot
 
 
 def render(scene: types.Scene, pose: jax.Array, camera: CameraConfig = CameraConfig()) -> dict:
