@@ -8,32 +8,21 @@ the same magnitude: the same contact work per substep), and MuJoCo's OpenGL rend
 """
 from __future__ import annotations
 
-import csv
-import datetime
 import functools
-import json
 import os
-import subprocess
 import time
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from jaxplore.bench import common
 from jaxplore.scenes import generate
 from jaxplore.sim import mjcf
-from jaxplore.sim.env import EnvConfig, LocoBotEnv, NoiseConfig
+from jaxplore.sim.env import EnvConfig, LocoBotEnv
 from jaxplore.sim.render import render
 
 DISTINCT_SCENES = 16  # distinct apartments, tiled over the batch
-
-
-def _commit() -> str:
-  try:
-    return subprocess.check_output(["git", "rev-parse", "--short", "HEAD"], text=True,
-                                   stderr=subprocess.DEVNULL).strip()
-  except Exception:
-    return os.environ.get("JAXPLORE_COMMIT", "unknown")
 
 
 def _scenes(family: str, batch: int):
@@ -206,18 +195,6 @@ def main(a):
       except Exception as err:  # no OpenGL here: say so, never invent a number
         print(f"mujoco.Renderer peer unavailable with {contexts} contexts: {err}", flush=True)
         break
-  stamp = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
   command = "jaxplore bench env " + " ".join(
       f"--{k}={v}" for k, v in vars(a).items() if k in ("batch", "steps", "family", "peers"))
-  for r in rows:
-    r.update(date=stamp, commit=_commit(), command=command)
-  if a.csv:
-    new = not os.path.exists(a.csv)
-    with open(a.csv, "a", newline="") as f:
-      w = csv.DictWriter(f, fieldnames=list(rows[0]))
-      if new:
-        w.writeheader()
-      w.writerows(rows)
-  if a.json:
-    print(json.dumps(rows, indent=1))
-  return rows
+  return common.finish(rows, command, a.csv, a.json)

@@ -22,19 +22,14 @@ step perturbs it by the step index, so XLA cannot hoist the mapper out of the lo
 """
 from __future__ import annotations
 
-import csv
-import datetime
 import functools
-import json
 import math
-import os
 import time
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
-from jaxplore.bench.env import _commit
+from jaxplore.bench import common
 from jaxplore.mapping import mapper as mapper_lib
 from jaxplore.mapping import navigator_maps
 from jaxplore.mapping import pose as pose_lib
@@ -261,20 +256,7 @@ def main(a) -> list[dict]:
             f"{_fmt(r['mfu'], '7.2%')}", flush=True)
   if rows and rows[0]["mfu_note"]:
     print(f"note: {rows[0]['mfu_note']}")
-  stamp = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
   command = "jaxplore bench mapper " + " ".join(
       f"--{k}={getattr(a, k)}" for k in ("batch", "steps", "width", "modes", "dtype")
       if hasattr(a, k))
-  commit = _commit()
-  for r in rows:
-    r.update(date=stamp, commit=commit, command=command)
-  if a.csv and rows:
-    new = not os.path.exists(a.csv)
-    with open(a.csv, "a", newline="") as f:
-      w = csv.DictWriter(f, fieldnames=list(rows[0]))
-      if new:
-        w.writeheader()
-      w.writerows(rows)
-  if a.json:
-    print(json.dumps(rows, indent=1))
-  return rows
+  return common.finish(rows, command, a.csv, a.json)

@@ -14,7 +14,7 @@ from typing import Iterable
 
 import numpy as np
 
-from jaxplore.scenes import catalog, floorplan, furnish, raster, splits, types
+from jaxplore.scenes import floorplan, furnish, raster, splits, types
 
 START_CLEARANCE = 0.3   # metres from any obstacle (types.py contract)
 PARK_XY = -1000.0       # parked obstacle centre, metres

@@ -351,7 +351,7 @@ class LocoBotEnv:
 
   def move(self, state: State, action: jax.Array) -> State:
     """Physics and odometry of one action; `obs` is left stale until `observe`."""
-    cfg, n = self.config, self.config.noise
+    n = self.config.noise
     key, k_act, k_sense = jax.random.split(state.key, 3)
     action = jnp.asarray(action, jnp.int32)
     target_delta, valid = self._commanded_motion(action, k_act)
