@@ -39,6 +39,29 @@ def _train_mapper(a):
   print(json.dumps(summary, indent=2))
 
 
+def _train_job(module: str, a):
+  """`train clip` / `train captioner`: config + overrides → the job's train()."""
+  import importlib
+  from jaxplore.train import config as config_lib
+  job = importlib.import_module(f"jaxplore.train.{module}")
+  cfg = config_lib.load_config(a.config, a.overrides)
+  workdir = a.workdir or os.path.join("runs", f"{module}-" + os.path.splitext(
+      os.path.basename(a.config))[0])
+  try:
+    summary = job.train(cfg, workdir)
+  except FloatingPointError as err:  # reported like bad input: message, exit status 2
+    raise ValueError(str(err)) from err
+  print(json.dumps(summary, indent=2))
+
+
+def _train_clip(a):
+  _train_job("clip", a)
+
+
+def _train_captioner(a):
+  _train_job("captioner", a)
+
+
 def main(argv=None):
   p = argparse.ArgumentParser(prog="jaxplore", description=__doc__)
   sub = p.add_subparsers(dest="command", required=True)
@@ -90,6 +113,34 @@ def main(argv=None):
   tm.add_argument("--workdir", default=None,
                   help="checkpoints + logs folder (default runs/mapper-<config name>)")
   tm.set_defaults(fn=_train_mapper, overrides=[])
+  for name, fn, what in (
+      ("clip", _train_clip, "train our CLIP contrastively on the described views (data "
+       "folders are generated if missing; tokenizer saved in the workdir)"),
+      ("captioner", _train_captioner, "train the captioner on frozen CLIP features: XE "
+       "(LAMB + Noam), then optional SCST (CIDEr-D)")):
+    tc = tsub.add_parser(name, help=what, epilog="Overrides: --config.KEY=VALUE for any key "
+                         "of the config file. Rerunning with the same --workdir resumes "
+                         "from its latest checkpoint.")
+    tc.add_argument("--config", required=True, help=f"config file, e.g. configs/{name}/tiny.py")
+    tc.add_argument("--workdir", default=None,
+                    help=f"checkpoints + logs folder (default runs/{name}-<config name>)")
+    tc.set_defaults(fn=fn, overrides=[])
+
+  ev = sub.add_parser("evaluate", help="evaluate a trained part (captioner: COCO metrics)")
+  evsub = ev.add_subparsers(dest="part", required=True)
+  ec = evsub.add_parser("captioner", help="decode a split and score it: BLEU-1..4, METEOR, "
+                        "ROUGE-L, CIDEr-D, CLIP-S (SPICE unavailable offline)")
+  ec.add_argument("--checkpoint", required=True, metavar="DIR",
+                  help="a `jaxplore train captioner` workdir (latest step)")
+  ec.add_argument("--split", default="test", choices=["train", "val", "test"])
+  ec.add_argument("--beam", type=int, default=3, help="beam size (1 = greedy)")
+  ec.add_argument("--data", default=None, metavar="DIR",
+                  help="COCO-format folder instead of the run config's data.<split>_dir")
+  ec.add_argument("--max-images", type=int, default=0, help="first N views only (0 = all)")
+  ec.add_argument("--out", default=None,
+                  help="JSON path (default <checkpoint>/eval-<split>-beam<k>.json)")
+  ec.set_defaults(fn=lambda a: __import__("jaxplore.eval.evaluate_captioner",
+                                          fromlist=["cli"]).cli(a))
 
   b = sub.add_parser("bench", help="throughput benchmarks (see benchmarks/README.md)")
   bsub = b.add_subparsers(dest="target", required=True)
@@ -98,6 +149,8 @@ def main(argv=None):
   be.add_argument("--steps", type=int, default=20, help="timed env steps per measurement")
   be.add_argument("--family", default="small", choices=["small", "large"])
   be.add_argument("--peers", action="store_true", help="also time the MuJoCo C peers")
+  be.add_argument("--box-budget", type=int, default=0,
+                  help="render only the K nearest hittable boxes per frame (0 = all, exact)")
   be.add_argument("--peer-threads", type=int, default=0, help="rollout threads (0 = all cores)")
   be.add_argument("--csv", default=None, help="append rows to this CSV")
   be.add_argument("--json", action="store_true", help="print machine-readable results")
@@ -116,7 +169,7 @@ def main(argv=None):
 
   a, unknown = p.parse_known_args(argv)
   if unknown:
-    if getattr(a, "fn", None) is not _train_mapper or any(
+    if getattr(a, "fn", None) not in (_train_mapper, _train_clip, _train_captioner) or any(
         not u.startswith("--config.") for u in unknown):
       p.error(f"unrecognized arguments: {' '.join(unknown)}")
     a.overrides = unknown

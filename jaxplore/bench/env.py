@@ -19,6 +19,7 @@ import numpy as np
 from jaxplore.bench import common
 from jaxplore.scenes import generate
 from jaxplore.sim import mjcf
+from jaxplore.sim.camera import CameraConfig
 from jaxplore.sim.env import EnvConfig, LocoBotEnv
 from jaxplore.sim.render import render
 
@@ -84,7 +85,7 @@ def measure_jax(family: str, batch: int, steps: int, config: EnvConfig = EnvConf
       ("render", jax.jit(render_only), (scenes, state.pose, key)),
       ("full", jax.jit(functools.partial(rollout, jax.vmap(env.step))), (state, key))]:
     compile_s, run_s, temp = _time(fn, *args)
-    rows.append(dict(impl="jax", mode=mode, family=family, batch=batch, steps=steps,
+    rows.append(dict(impl=f"jax (box budget {config.camera.box_budget or 'all'})", mode=mode, family=family, batch=batch, steps=steps,
                      env_steps_per_s=batch * steps / run_s, compile_s=compile_s,
                      bytes_per_env=state_bytes + temp // batch, device=device))
   return rows
@@ -172,7 +173,9 @@ def main(a):
     raise ValueError(f"--batch={a.batch!r} must list positive batch sizes, e.g. 1,64,1024")
   if a.steps < 1:
     raise ValueError(f"--steps={a.steps} must be >= 1")
-  config = EnvConfig()
+  if a.box_budget < 0:
+    raise ValueError(f"--box-budget={a.box_budget} must be >= 0")
+  config = EnvConfig(camera=CameraConfig(box_budget=a.box_budget))
   rows = []
   for b in batches:
     try:
@@ -196,5 +199,5 @@ def main(a):
         print(f"mujoco.Renderer peer unavailable with {contexts} contexts: {err}", flush=True)
         break
   command = "jaxplore bench env " + " ".join(
-      f"--{k}={v}" for k, v in vars(a).items() if k in ("batch", "steps", "family", "peers"))
+      f"--{k}={v}" for k, v in vars(a).items() if k in ("batch", "steps", "family", "peers", "box_budget"))
   return common.finish(rows, command, a.csv, a.json)

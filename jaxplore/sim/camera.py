@@ -25,6 +25,9 @@ class CameraConfig:
     width, rows: image size in pixels (W, H).
     hfov_deg: horizontal field of view, degrees.
     min_depth, max_depth: valid depth range, metres; readings outside are 0 ("no return").
+    box_budget: 0 renders every box slot (exact); K > 0 culls per frame to the K nearest boxes
+      that some pixel ray can hit (render._visible_boxes): exact while at most K qualify,
+      a 2-4x smaller per-pixel loop on apartments with hundreds of slots.
   """
   height: float = 0.88
   width: int = 128
@@ -32,6 +35,7 @@ class CameraConfig:
   hfov_deg: float = 90.0
   min_depth: float = 0.1
   max_depth: float = 10.0
+  box_budget: int = 0
 
   def __post_init__(self):
     if not 0.05 <= self.height <= 2.5:
@@ -40,6 +44,8 @@ class CameraConfig:
       raise ValueError(f"camera size {self.rows}x{self.width} must be within 1..2048 pixels")
     if not 10.0 <= self.hfov_deg <= 170.0:
       raise ValueError(f"camera.hfov_deg={self.hfov_deg} must lie in [10, 170] degrees")
+    if self.box_budget < 0:
+      raise ValueError(f"camera.box_budget={self.box_budget} must be >= 0 (0 = no culling)")
     if not 0.0 <= self.min_depth < self.max_depth:
       raise ValueError(
           f"camera depth range [{self.min_depth}, {self.max_depth}] m must satisfy 0 <= min < max")

@@ -106,6 +106,23 @@ def _nearest(h_in, h_out, v_in, v_out):
   return jnp.where(hit, t_in_best, _BIG), slot
 
 
+def _visible_boxes(h_in, h_out, v_in, v_out, budget: int) -> jax.Array:
+  """Indices [budget] of the boxes some pixel ray can hit, nearest first (per-camera culling).
+
+  A box can be hit by pixel (r, c) only if column c's horizontal interval and row r's
+  vertical interval are both non-empty in front of the camera, so a box with no such column
+  or no such row (behind the camera, outside the field of view, parked below the floor) can
+  never be the nearest hit. Rendering only the others is exact whenever at most `budget`
+  boxes pass; beyond that the farthest are dropped (they are the likeliest to be occluded).
+  """
+  by_column = jnp.any((h_in <= h_out) & (h_out > 0.0), axis=0)        # [S]
+  by_row = jnp.any((v_in <= v_out) & (v_out > 0.0), axis=0)           # [S]
+  near = jnp.min(jnp.where((h_in <= h_out) & (h_out > 0.0), jnp.maximum(h_in, 0.0), _BIG), 0)
+  score = jnp.where(by_column & by_row, near, 2 * _BIG)
+  _, keep = jax.lax.top_k(-score, budget)
+  return keep
+
+
 def render(scene: types.Scene, pose: jax.Array, camera: CameraConfig = CameraConfig()) -> dict:
   """Renders one RGB-D + semantic frame.
 
@@ -130,7 +147,13 @@ def render(scene: types.Scene, pose: jax.Array, camera: CameraConfig = CameraCon
 
   tx_in, ty_in, bh_in, bh_out, bdx, bdy, bz_in, bz_out = _box_intervals(
       scene, eye, horizontal, slope)
-  t_box, box_slot = _nearest(bh_in, bh_out, bz_in, bz_out)
+  if camera.box_budget:
+    keep = _visible_boxes(bh_in, bh_out, bz_in, bz_out, camera.box_budget)
+    tx_in, ty_in, bh_in, bh_out, bdx, bdy = (a[:, keep] for a in (tx_in, ty_in, bh_in, bh_out,
+                                                                  bdx, bdy))
+    bz_in, bz_out = bz_in[:, keep], bz_out[:, keep]
+  t_box, box_local = _nearest(bh_in, bh_out, bz_in, bz_out)
+  box_slot = keep[box_local] if camera.box_budget else box_local
   ch_in, ch_out, cz_in, cz_out = _cylinder_intervals(scene, eye, horizontal, slope)
   t_cyl, cyl_slot = _nearest(ch_in, ch_out, cz_in, cz_out)
 
@@ -149,13 +172,13 @@ def render(scene: types.Scene, pose: jax.Array, camera: CameraConfig = CameraCon
   # Normals. Box: the slab that sets the entry point; cylinder: z cap or radial.
   def take(a, slot, index):  # a: [W or H, S] -> [H, W]
     return a[index, slot]
-  b_entry_h = take(bh_in, box_slot, col_index)
-  b_entry_z = take(bz_in, box_slot, row_index)
-  b_by_x = take(tx_in, box_slot, col_index) >= take(ty_in, box_slot, col_index)
+  b_entry_h = take(bh_in, box_local, col_index)
+  b_entry_z = take(bz_in, box_local, row_index)
+  b_by_x = take(tx_in, box_local, col_index) >= take(ty_in, box_local, col_index)
   yaw = scene.box_yaw[box_slot]
   cy, sy = jnp.cos(yaw), jnp.sin(yaw)
-  sx_ = -jnp.sign(take(bdx, box_slot, col_index))
-  sy_ = -jnp.sign(take(bdy, box_slot, col_index))
+  sx_ = -jnp.sign(take(bdx, box_local, col_index))
+  sy_ = -jnp.sign(take(bdy, box_local, col_index))
   box_n_local = jnp.where(b_by_x[..., None], jnp.stack([sx_, 0 * sx_], -1),
                           jnp.stack([0 * sy_, sy_], -1))
   box_n = jnp.stack([cy * box_n_local[..., 0] - sy * box_n_local[..., 1],

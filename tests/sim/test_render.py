@@ -83,3 +83,29 @@ def test_depth_range_rule():
   d = np.asarray(out["depth"])
   assert ((d == 0) | ((d >= 0.1) & (d <= 2.0))).all() and (d == 0).any() and (d > 0).any()
   assert out["rgb"].dtype == np.uint8 and out["rgb"].shape == (32, 32, 3)
+
+
+def test_box_culling_is_exact_within_budget():
+  """Culling to the boxes some ray can hit changes nothing while they fit the budget."""
+  generate = pytest.importorskip("jaxplore.scenes.generate")
+  from jaxplore.sim.render import _box_intervals, _ray_directions, _visible_boxes
+  import dataclasses
+  import jax.numpy as jnp
+  scene = jax.tree.map(jnp.asarray, generate.generate_scene("small", "val", 3))
+  exact_cam = CameraConfig(width=48, rows=48)
+  culled_cam = dataclasses.replace(exact_cam, box_budget=128)
+  exact = jax.jit(render, static_argnums=2)
+  for pose in np.asarray(scene.start_pose)[:6]:
+    a, b = exact(scene, pose, exact_cam), exact(scene, pose, culled_cam)
+    eye = jnp.array([pose[0], pose[1], exact_cam.height])
+    horizontal, slope = _ray_directions(jnp.asarray(pose), exact_cam)
+    _, _, h_in, h_out, _, _, v_in, v_out = _box_intervals(scene, eye, horizontal, slope)
+    hittable = int((jnp.any((h_in <= h_out) & (h_out > 0), 0)
+                    & jnp.any((v_in <= v_out) & (v_out > 0), 0)).sum())
+    assert hittable <= 128, hittable  # the budget holds in this apartment, so culling is exact
+    # Equal but where two coincident surfaces tie (a wall and a frame flush with it): the slot
+    # order differs after culling, so the tie may break the other way, 1 ulp apart.
+    np.testing.assert_allclose(np.asarray(a["depth"]), np.asarray(b["depth"]), rtol=1e-6)
+    for k in ("category", "instance", "rgb"):
+      same = (np.asarray(a[k]) == np.asarray(b[k])).reshape(48 * 48, -1).all(-1)
+      assert same.mean() > 0.995, (k, same.mean())

@@ -1,0 +1,75 @@
+"""Captioner Tiny (paper: 3 decoder layers, d 384, 6 heads) on our CLIP's 224x224 grid.
+
+    jaxplore train clip --config configs/clip/default.py --workdir runs/clip
+    jaxplore train captioner --config configs/captioner/clip_tiny.py \
+        --workdir runs/captioner-clip-tiny
+    jaxplore evaluate captioner --checkpoint runs/captioner-clip-tiny --split test --beam 3
+
+Data: the CLIP's 20,000 train / 1,000 val views (data/views-224/), 1,000 test views
+generated on first evaluation. Features: the ViT-B/32 CLIP's 7x7 grid tokens (768-d),
+precomputed once on device. XE: LAMB under the Noam schedule with the paper's 6,000 warm-up
+iterations and batch 1,080, 30,000 steps; then SCST for 5,000 steps (Adam 5e-6, batch 80
+images x 5 samples, CIDEr-D reward, mean-of-others baseline).
+Expected time: to be measured (one H100; XE steps are one compiled scan per log_every, SCST
+is host-bound by the CIDEr-D reward). Expected result: to be measured — test CIDEr-D with
+beam 3 after SCST above the XE-only number.
+"""
+import ml_collections
+
+
+def get_config() -> ml_collections.ConfigDict:
+  c = ml_collections.ConfigDict()
+  c.seed = 0
+  c.clip_workdir = "runs/clip"
+  c.features = "grid"
+  c.feature_chunk = 250
+  c.batch_size = 1080
+  c.log_every = 100
+  c.eval_every = 2_000
+  c.checkpoint_every = 2_000
+  c.max_to_keep = 3
+  c.tensorboard = True
+
+  c.data = ml_collections.ConfigDict()
+  c.data.family = "small"
+  c.data.size = 224
+  c.data.seed = 0
+  c.data.train_dir = "data/views-224/train"
+  c.data.val_dir = "data/views-224/val"
+  c.data.test_dir = "data/views-224/test"
+  c.data.train_count = 20_000
+  c.data.val_count = 1_000
+  c.data.test_count = 1_000
+
+  c.region = ml_collections.ConfigDict()
+  c.region.max_objects = 8
+
+  c.model = ml_collections.ConfigDict()
+  c.model.size = "tiny"
+  c.model.d_model = 0          # 0: the preset's
+  c.model.num_heads = 0
+  c.model.dec_layers = 0
+  c.model.enc_layers = 0
+  c.model.max_len = 24
+
+  c.xe = ml_collections.ConfigDict()
+  c.xe.steps = 30_000
+  c.xe.warmup_steps = 6_000
+  c.xe.warmup_fraction = 0.2
+  c.xe.lr_scale = 1.0
+  c.xe.weight_decay = 0.0
+  c.xe.label_smoothing = 0.0
+  c.xe.grad_clip = 1.0
+
+  c.scst = ml_collections.ConfigDict()
+  c.scst.steps = 5_000
+  c.scst.batch_size = 80
+  c.scst.num_samples = 5
+  c.scst.baseline = "mean"
+  c.scst.lr = 5e-6
+  c.scst.temperature = 1.0
+
+  c.val = ml_collections.ConfigDict()
+  c.val.max_images = 0
+  c.val.chunk = 250
+  return c.lock()

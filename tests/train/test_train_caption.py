@@ -1,0 +1,198 @@
+"""The CLIP and captioner training jobs and the captioner evaluation, on CPU, tiny configs.
+
+One tiny CLIP run and one tiny captioner run (module fixtures) are shared by the tests:
+checkpoints, resume, shape mismatch, NaN stop, XE learning, SCST, `evaluate captioner`.
+"""
+import json
+import os
+
+os.environ.setdefault("HF_HUB_OFFLINE", "1")
+
+import numpy as np
+import pytest
+
+from jaxplore.caption import data as data_lib
+from jaxplore.train import captioner as cap_job
+from jaxplore.train import checkpoint as ckpt_lib
+from jaxplore.train import clip as clip_job
+from jaxplore.train import config as config_lib
+from jaxplore.train.logging import read_jsonl
+
+CLIP_TINY = "configs/clip/tiny.py"
+CAP_TINY = "configs/captioner/tiny.py"
+
+
+@pytest.fixture(scope="module")
+def views(tmp_path_factory):
+  root = tmp_path_factory.mktemp("views")
+  return {"train": str(root / "train"), "val": str(root / "val")}
+
+
+def _clip_cfg(views, *extra):
+  return config_lib.load_config(CLIP_TINY, [
+      f"--config.data.train_dir={views['train']}", f"--config.data.val_dir={views['val']}",
+      "--config.total_steps=8", "--config.checkpoint_every=4", "--config.eval_every=8",
+      "--config.log_every=4", *extra])
+
+
+@pytest.fixture(scope="module")
+def clip_run(views, tmp_path_factory):
+  workdir = str(tmp_path_factory.mktemp("clip_run"))
+  summary = clip_job.train(_clip_cfg(views), workdir, progress=False)
+  return workdir, summary
+
+
+def test_clip_run_generates_data_validates_and_checkpoints(views, clip_run):
+  workdir, summary = clip_run
+  assert summary["step"] == 8
+  assert len(data_lib.load_caption_folder(views["train"])) == 32  # generated on first use
+  for k in ("val/i2t_R@1", "val/i2t_R@5", "val/t2i_R@1", "val/t2i_R@5"):
+    assert 0.0 <= summary[k] <= 1.0, k
+  assert summary["val/i2t_R@5"] >= summary["val/i2t_R@1"]
+  ck = ckpt_lib.Checkpointer(workdir)
+  assert ck.all_steps() == [4, 8]
+  ck.close()
+  rows = read_jsonl(f"{workdir}/metrics.jsonl")
+  assert [r["step"] for r in rows if "train/loss" in r] == [4, 8]
+  assert [r["step"] for r in rows if "val/t2i_R@1" in r] == [8]
+  assert os.listdir(f"{workdir}/tb") and os.path.isfile(f"{workdir}/tokenizer/tokenizer.json")
+
+
+def test_load_clip_rebuilds_the_trained_model(clip_run):
+  workdir, _ = clip_run
+  loaded = clip_job.load_clip(workdir)
+  raw = ckpt_lib.Checkpointer(workdir).restore_raw(8)
+  flat = ckpt_lib.flatten(loaded.state)
+  assert flat and all(("params/" + p) in raw for p in flat)
+  for p, x in flat.items():
+    np.testing.assert_array_equal(np.asarray(x), raw["params/" + p])
+  assert loaded.image_size == 64 and len(loaded.tokenizer) == loaded.config.text.vocab_size
+  enc_img, _ = clip_job.make_encoders(loaded.graphdef)
+  e = np.asarray(enc_img((loaded.state,), np.zeros((2, 64, 64, 3), np.uint8)))
+  np.testing.assert_allclose(np.linalg.norm(e, axis=-1), 1.0, rtol=1e-5)
+
+
+def test_clip_wrong_shape_checkpoint_fails_clearly(views, clip_run):
+  workdir, _ = clip_run
+  with pytest.raises(ckpt_lib.CheckpointMismatchError,
+                     match=r"(?s)params/.*checkpoint shape.*model shape.*Fix: build"):
+    clip_job.train(_clip_cfg(views, "--config.model.projection_dim=16"), workdir,
+                   progress=False)
+
+
+def test_clip_resume_then_nan_stops_and_keeps_last_good_checkpoint(views, clip_run):
+  workdir, _ = clip_run
+  saved = ckpt_lib.Checkpointer(workdir).restore_raw(8)
+  summary = clip_job.train(_clip_cfg(views, "--config.total_steps=12"), workdir,
+                           progress=False)
+  assert summary["step"] == 12
+  rows = read_jsonl(f"{workdir}/metrics.jsonl")
+  assert [r["step"] for r in rows if "train/loss" in r] == [4, 8, 12]
+  ck = ckpt_lib.Checkpointer(workdir)
+  assert ck.all_steps() == [4, 8, 12]
+  for p, x in ck.restore_raw(8).items():  # step 8 untouched by the resumed run
+    np.testing.assert_array_equal(x, saved[p])
+  good = ck.restore_raw(12)
+  ck.close()
+  bad = _clip_cfg(views, "--config.total_steps=20", "--config.optim.learning_rate=inf")
+  with pytest.raises(FloatingPointError,
+                     match=r"(?s)non-finite loss or parameters at step 1[3-6].*NOT saved.*"
+                           r"checkpoints/12.*learning_rate"):
+    clip_job.train(bad, workdir, progress=False)
+  ck = ckpt_lib.Checkpointer(workdir)
+  assert ck.all_steps() == [4, 8, 12]
+  for p, x in ck.restore_raw().items():
+    np.testing.assert_array_equal(x, good[p])
+  ck.close()
+
+
+# ------------------------------------------------------------------------------ captioner
+def _cap_cfg(views, clip_workdir, *extra):
+  return config_lib.load_config(CAP_TINY, [
+      f"--config.clip_workdir={clip_workdir}", f"--config.data.train_dir={views['train']}",
+      f"--config.data.val_dir={views['val']}", "--config.scst.steps=2", *extra])
+
+
+@pytest.fixture(scope="module")
+def cap_run(views, clip_run, tmp_path_factory):
+  workdir = str(tmp_path_factory.mktemp("cap_run"))
+  summary = cap_job.train(_cap_cfg(views, clip_run[0]), workdir, progress=False)
+  return workdir, summary
+
+
+def test_captioner_xe_lowers_the_loss_then_scst_runs(cap_run):
+  workdir, summary = cap_run
+  assert summary["step"] == 26 and summary["phase"] == "scst"
+  rows = read_jsonl(f"{workdir}/metrics.jsonl")
+  xe = [r["train/xe_loss"] for r in rows if "train/xe_loss" in r]
+  assert len(xe) == 6 and xe[-1] < 0.6 * xe[0], xe
+  assert [r["step"] for r in rows if "train/scst_reward" in r] == [26]
+  assert [r["step"] for r in rows if "val/cider_d" in r] == [12, 24, 26]
+  assert np.isfinite(summary["val/cider_d"]) and summary["val/cider_d"] >= 0
+  ck = ckpt_lib.Checkpointer(workdir)
+  assert ck.all_steps() == [12, 24, 26]
+  assert ck.read_sidecar(24)["phase"] == "xe" and ck.read_sidecar(26)["phase"] == "scst"
+  ck.close()
+
+
+def test_evaluate_captioner_cli_reports_every_metric(views, cap_run, capsys):
+  from jaxplore import cli
+  workdir, _ = cap_run
+  out = os.path.join(workdir, "eval.json")
+  rc = cli.main(["evaluate", "captioner", "--checkpoint", workdir, "--split", "val",
+                 "--data", views["val"], "--beam", "2", "--max-images", "8", "--out", out])
+  assert rc == 0
+  printed = capsys.readouterr().out
+  assert "CIDEr-D" in printed and "SPICE" in printed and "n/a" in printed
+  with open(out) as f:
+    result = json.load(f)
+  m = result["metrics"]
+  for k in ("BLEU-1", "BLEU-2", "BLEU-3", "BLEU-4", "METEOR", "ROUGE-L", "CIDEr-D", "CLIP-S"):
+    assert isinstance(m[k], float) and np.isfinite(m[k]), k
+  assert m["SPICE"] is None and "CoreNLP" in result["SPICE_reason"]
+  assert 0.0 <= m["CLIP-S"] <= 2.5 and result["images"] == 8 and len(result["captions"]) == 8
+
+
+def test_captioner_wrong_shape_checkpoint_fails_clearly(views, clip_run, cap_run):
+  with pytest.raises(ckpt_lib.CheckpointMismatchError,
+                     match=r"(?s)params/.*checkpoint shape.*model shape"):
+    cap_job.train(_cap_cfg(views, clip_run[0], "--config.model.d_model=48"), cap_run[0],
+                  progress=False)
+
+
+def test_captioner_nan_in_scst_stops_and_keeps_last_checkpoint(views, clip_run, cap_run):
+  workdir, _ = cap_run
+  good = ckpt_lib.Checkpointer(workdir).restore_raw(26)
+  bad = _cap_cfg(views, clip_run[0], "--config.scst.steps=6", "--config.scst.lr=inf")
+  with pytest.raises(FloatingPointError, match=r"(?s)at step 2[78].*NOT saved.*checkpoints/26"):
+    cap_job.train(bad, workdir, progress=False)
+  ck = ckpt_lib.Checkpointer(workdir)
+  assert ck.all_steps() == [12, 24, 26]
+  for p, x in ck.restore_raw().items():
+    np.testing.assert_array_equal(x, good[p])
+  ck.close()
+
+
+# -------------------------------------------------------------------------------- regions
+def test_pooling_weights_by_hand():
+  boxes = np.array([[[0.0, 0.0, 1.0, 1.0], [0.0, 0.0, 0.5, 0.5], [0.6, 0.6, 0.62, 0.62],
+                     [0.0, 0.0, 1.0, 1.0]]], np.float32)
+  valid = np.array([[True, True, True, False]])
+  w = cap_job.pooling_weights(boxes, valid, 2)               # cells centred at .25, .75
+  np.testing.assert_allclose(w[0, 0], [0.25] * 4)
+  np.testing.assert_allclose(w[0, 1], [1, 0, 0, 0])          # top-left cell only
+  np.testing.assert_allclose(w[0, 2], [0, 0, 0, 1])          # sliver: the cell under it
+  np.testing.assert_allclose(w[0, 3], [0, 0, 0, 0])          # invalid slot
+
+
+def test_instance_boxes_cover_the_listed_objects(views, clip_run):
+  ds = data_lib.load_caption_folder(views["val"])
+  boxes, valid = cap_job.instance_boxes(ds, max_objects=3)
+  assert boxes.shape == (len(ds), 4, 4) and valid[:, 0].all()
+  with open(os.path.join(views["val"], "captions.json")) as f:
+    meta = json.load(f)["images"]
+  n_obj = np.array([min(3, len(m["objects"])) for m in meta])
+  assert (valid[:, 1:].sum(1) == n_obj).all()  # every listed instance re-found
+  b = boxes[valid]
+  assert (b[:, 0] < b[:, 2]).all() and (b[:, 1] < b[:, 3]).all()
+  assert (b >= 0).all() and (b <= 1).all()
