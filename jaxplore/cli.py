@@ -14,8 +14,10 @@ def _explore(a):
   summary = explore(ExploreArgs(family=a.family, split=a.split, index=a.index, steps=a.steps,
                                 seed=a.seed, out=a.out, noise=a.noise,
                                 frame_every=a.frame_every,
-                                mapper_checkpoint=a.mapper_checkpoint))
-  print(json.dumps({k: v for k, v in summary.items() if k != "report"}, indent=2))
+                                mapper_checkpoint=a.mapper_checkpoint,
+                                captioner_checkpoint=a.captioner_checkpoint))
+  print(json.dumps({k: v for k, v in summary.items() if k not in ("report", "captions")},
+                   indent=2))
   print(f"report: {summary['report']}")
 
 
@@ -80,6 +82,10 @@ def main(argv=None):
                  help="mapper + pose estimator weights: a `jaxplore train mapper` workdir; "
                       "'auto' (default) uses weights/mapper/ if it holds a checkpoint, else "
                       "the geometric mapper with raw odometry; 'none' forces the latter")
+  e.add_argument("--captioner-checkpoint", default="auto", metavar="DIR",
+                 help="captioner weights (a `jaxplore train captioner` workdir) to caption the "
+                      "view every 25 steps; 'auto' (default) uses weights/captioner/ if it holds "
+                      "a checkpoint; 'none' explores without captions")
   e.set_defaults(fn=_explore)
 
   s = sub.add_parser("scene", help="write an apartment's floor plan and rendered views")

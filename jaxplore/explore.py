@@ -23,6 +23,7 @@ import numpy as np
 from tqdm import tqdm
 
 from jaxplore.mapping import geometry, metrics, navigator_maps, pose as pose_lib
+from jaxplore.caption import live
 from jaxplore.mapping import registration
 from jaxplore.nav import scripted
 from jaxplore.scenes import generate
@@ -44,6 +45,9 @@ class ExploreArgs:
   # "auto": weights/mapper/ if it holds a checkpoint, else the geometric mapper + raw
   # odometry; "none": always geometric; else a training workdir (with checkpoints/).
   mapper_checkpoint: str | None = "auto"
+  # Captions of the view at the end of every chunk (every `chunk` steps) until the speaker
+  # policies exist: "auto" uses weights/captioner/ if it holds a checkpoint, "none" none.
+  captioner_checkpoint: str | None = "auto"
 
 
 DEFAULT_WEIGHTS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
@@ -169,7 +173,19 @@ def explore(args: ExploreArgs) -> dict:
   ms, mo = _init_maps(env, map_cfg, models["map_fn"], models["pose_fn"])(state, params)
   carry = (state, scripted.init(), ms, mo)
   run = _chunk_fn(env, args.chunk, map_cfg, models["map_fn"], models["pose_fn"])
-  outs, frames = [], [dict(step=0, **{k: np.asarray(v) for k, v in state.obs.items()})]
+  captioner_path = live.resolve(args.captioner_checkpoint)
+  speaker = live.LiveCaptioner(captioner_path, batch=1) if captioner_path else None
+  captions = []
+
+  def observe(step, obs):
+    frame = dict(step=step, **{k: np.asarray(v) for k, v in obs.items()})
+    if speaker is not None:
+      frame["caption"] = speaker(frame["rgb"][None])[0]
+      captions.append(dict(step=step, caption=frame["caption"]))
+      tqdm.write(f"step {step}: {frame['caption']}")
+    return frame
+
+  outs, frames = [], [observe(0, state.obs)]
   n_chunks = -(-args.steps // args.chunk)
   compile_s = None
   with tqdm(total=n_chunks * args.chunk, desc="exploring", unit="step") as bar:
@@ -181,8 +197,8 @@ def explore(args: ExploreArgs) -> dict:
         compile_s = time.time() - t0
       outs.append(o)
       step = (i + 1) * args.chunk
-      if step // args.frame_every > (step - args.chunk) // args.frame_every:
-        frames.append(dict(step=step, **{k: np.asarray(v) for k, v in carry[0].obs.items()}))
+      if speaker is not None or step // args.frame_every > (step - args.chunk) // args.frame_every:
+        frames.append(observe(step, carry[0].obs))
       bar.update(args.chunk)
       bar.set_postfix(area=f"{o['area'][-1]:.1f}m²")
   wall = time.time() - t0
@@ -220,7 +236,8 @@ def explore(args: ExploreArgs) -> dict:
       **{f"odometry_{k}": v for k, v in odo_err.items()},
       map_bytes_per_env=registration.global_map_bytes(map_cfg.global_),
       wall_seconds=round(wall, 2), compile_and_first_chunk_seconds=round(compile_s, 2),
-      device=jax.devices()[0].device_kind)
+      device=jax.devices()[0].device_kind,
+      captioner=captioner_path or "none (no captioner weights)", captions=captions)
   from jaxplore.report.episode import mapping_section, write_report
   os.makedirs(out, exist_ok=True)
   section = mapping_section(out, np.asarray(registration.decode_map(pred_map)),
