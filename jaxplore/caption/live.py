@@ -42,10 +42,11 @@ class LiveCaptioner:
     if self.captioner.config.kind != "grid":
       raise ValueError(f"{workdir} holds a {self.captioner.config.kind!r} captioner; explore "
                        "captions whole frames, so pass a grid (CLIP-feature) captioner")
-    clip_dir = self.captioner.sidecar.get("clip_workdir")
-    if not clip_dir or not os.path.isdir(clip_dir):
-      # Shipped weights keep their CLIP beside them (weights/captioner/clip).
-      clip_dir = os.path.join(workdir, "clip")
+    # Shipped weights keep their CLIP inside (weights/captioner/clip); a training workdir
+    # names the CLIP it was trained on.
+    clip_dir = os.path.join(workdir, "clip")
+    if not os.path.isdir(clip_dir):
+      clip_dir = self.captioner.sidecar.get("clip_workdir", "")
     self.clip = clip_job.load_clip(clip_dir)
     self.batch = batch
     self.max_len = max_len or self.captioner.config.max_len
