@@ -1,6 +1,6 @@
 """Evaluates a trained mapper + pose estimator against the geometric projection + raw odometry.
 
-  python scripts/eval_mapper.py --checkpoint weights/mapper --family small --episodes 4 \
+  python scripts/eval_mapper.py --checkpoint weights/mapper-cpu-small --family small --episodes 4 \
       --steps 1000 --csv benchmarks/results/mapper_eval.csv
   python scripts/eval_mapper.py --checkpoint none --family large --episodes 2
 
@@ -108,8 +108,8 @@ def run_pipeline(env: LocoBotEnv, scenes, keys: jax.Array, choice: str, steps: i
 
 def main(argv=None) -> list[dict]:
   ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-  ap.add_argument("--checkpoint", default="weights/mapper",
-                  help="a `jaxplore train mapper` workdir (or weights/mapper), or 'none'")
+  ap.add_argument("--checkpoint", default="weights/mapper-cpu-small",
+                  help="a `jaxplore train mapper` workdir (or weights/mapper-cpu-small), or 'none'")
   ap.add_argument("--family", choices=("small", "large"), default="small")
   ap.add_argument("--episodes", type=int, default=4, help="val apartments 0..N-1")
   ap.add_argument("--steps", type=int, default=1000)
