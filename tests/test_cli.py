@@ -5,13 +5,22 @@ import os
 from jaxplore import cli
 
 
-def test_explore_writes_report(tmp_path):
+def test_explore_writes_report(tmp_path, capsys):
+  """The main job on the shipped weights: report, metrics, and captions every 25 steps."""
   out = tmp_path / "run"
-  assert cli.main(["explore", "--steps", "20", "--frame-every", "10", "--out", str(out)]) == 0
+  assert cli.main(["explore", "--steps", "25", "--frame-every", "10", "--out", str(out)]) == 0
+  printed = capsys.readouterr()
   summary = json.loads((out / "episode.json").read_text())
+  # weights/captioner/ ships with the repo, so the default run captions steps 0 and 25,
+  # prints each caption as it is produced and puts it under its frame in the report.
+  assert [c["step"] for c in summary["captions"]] == [0, 25]
+  html = (out / "report.html").read_text()
+  for c in summary["captions"]:
+    assert c["caption"].strip() and c["caption"] in html
+    assert f"step {c['step']}: {c['caption']}" in printed.out + printed.err
   for key in ("steps", "collisions", "area_seen_m2", "area_seen_percent", "path_length_m"):
     assert key in summary
-  assert summary["steps"] == 20 and summary["area_seen_m2"] > 1.0
+  assert summary["steps"] == 25 and summary["area_seen_m2"] > 1.0
   assert 0 < summary["area_seen_percent"] <= 100
   for name in ("report.html", "floorplan.png", "area.png", "frame_000.png"):
     assert os.path.getsize(out / name) > 0
@@ -22,6 +31,12 @@ def test_scene_command(tmp_path):
   assert cli.main(["scene", "--split", "val", "--index", "1", "--views", "2",
                    "--out", str(tmp_path)]) == 0
   assert {"floorplan.png", "view_0.png", "view_1.png"} <= set(os.listdir(tmp_path))
+
+
+def test_missing_captioner_is_a_clear_error(tmp_path, capsys):
+  assert cli.main(["explore", "--steps", "5", "--captioner-checkpoint", str(tmp_path / "nope"),
+                   "--out", str(tmp_path / "x")]) == 2
+  assert "no checkpoints/ folder" in capsys.readouterr().err
 
 
 def test_bad_input_is_a_clear_error(capsys):

@@ -61,7 +61,6 @@ from flax import nnx
 from tqdm import tqdm
 
 from jaxplore.caption import captioner as cap_lib
-from jaxplore.caption import clip as clip_lib
 from jaxplore.caption import data as data_lib
 from jaxplore.caption import decode as decode_lib
 from jaxplore.caption import tokenizer as tok_lib
@@ -329,14 +328,7 @@ def load_captioner(workdir: str, step: int | None = None) -> LoadedCaptioner:
           f"({KIND!r}); pass the workdir of `jaxplore train captioner`")
     cfg = ckpt_lib.config_from_json(cap_lib.CaptionerConfig, side["captioner"])
     graphdef, params = nnx.split(cap_lib.make_captioner(cfg))
-    raw = ckpt.restore_raw(step)
-    target = ckpt_lib.flatten({"params": params})
-    sig = lambda d: {p: (tuple(np.shape(x)), str(x.dtype)) for p, x in d.items()}
-    saved = {p: v for p, v in sig(raw).items() if p.startswith("params/")}
-    ckpt_lib.check_compatible(saved, sig(target), ckpt.step_dir(step))
-    treedef = jax.tree_util.tree_structure({"params": params})
-    params = jax.tree_util.tree_unflatten(
-        treedef, [jnp.asarray(raw[p]) for p in target])["params"]
+    params = ckpt_lib.restore_like(ckpt, step, {"params": params})["params"]
   finally:
     ckpt.close()
   tok = tok_lib.load_tokenizer(os.path.join(workdir, side["tokenizer"]))

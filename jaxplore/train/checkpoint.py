@@ -271,3 +271,21 @@ def load_mapping_models(workdir: str, step: int | None = None):
     return nnx.merge(p_def, p)(prev_local, local, sensor_delta)
 
   return map_fn, pose_fn, params["params"], side
+
+
+def restore_like(ckpt: "Checkpointer", step: int, like: dict) -> dict:
+  """The arrays of checkpoint `step` shaped like `like` (a dict of pytrees, e.g. params).
+
+  Only the checkpoint's entries under `like`'s top-level keys are compared, so a training
+  state's optimiser entries don't get in the way of loading its parameters for inference.
+
+  Raises:
+    CheckpointMismatchError: listing each parameter whose shape or dtype differs.
+  """
+  raw = ckpt.restore_raw(step)
+  target = flatten(like)
+  sig = lambda d: {p: (tuple(np.shape(x)), str(x.dtype)) for p, x in d.items()}
+  saved = {p: v for p, v in sig(raw).items() if p.split("/")[0] in like}
+  check_compatible(saved, sig(target), ckpt.step_dir(step))
+  treedef = jax.tree_util.tree_structure(like)
+  return jax.tree_util.tree_unflatten(treedef, [jax.numpy.asarray(raw[p]) for p in target])

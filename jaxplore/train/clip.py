@@ -242,14 +242,7 @@ def load_clip(workdir: str, step: int | None = None) -> LoadedCLIP:
           f"({KIND!r}); pass the workdir of `jaxplore train clip`")
     cfg = ckpt_lib.config_from_json(clip_lib.CLIPConfig, side["clip"])
     graphdef, params, rest = nnx.split(clip_lib.make_clip(cfg), nnx.Param, ...)
-    like = {"params": params, "rest": rest}
-    raw = ckpt.restore_raw(step)
-    target = ckpt_lib.flatten(like)
-    sig = lambda d: {p: (tuple(np.shape(x)), str(x.dtype)) for p, x in d.items()}
-    saved = {p: v for p, v in sig(raw).items() if p.split("/")[0] in ("params", "rest")}
-    ckpt_lib.check_compatible(saved, sig(target), ckpt.step_dir(step))
-    treedef = jax.tree_util.tree_structure(like)
-    like = jax.tree_util.tree_unflatten(treedef, [jnp.asarray(raw[p]) for p in target])
+    like = ckpt_lib.restore_like(ckpt, step, {"params": params, "rest": rest})
   finally:
     ckpt.close()
   graphdef, state = nnx.split(nnx.merge(graphdef, like["params"], like["rest"]))
