@@ -106,6 +106,9 @@ def main(argv=None):
   dv.add_argument("--family", default="small", choices=["small", "large"])
   dv.add_argument("--size", type=int, default=224, help="image side, pixels")
   dv.add_argument("--seed", type=int, default=0, help="dataset seed (poses, captions)")
+  dv.add_argument("--workers", type=int, default=1,
+                  help="parallel processes (the host half bounds it on a GPU)")
+  dv.add_argument("--shard", default=None, metavar="I/N", help=argparse.SUPPRESS)
   dv.set_defaults(fn=lambda a: __import__("jaxplore.caption.views", fromlist=["cli"]).cli(a))
 
   t = sub.add_parser("train", help="train a part (mapper: the mapper + pose estimator)")
@@ -172,6 +175,30 @@ def main(argv=None):
   bm.add_argument("--csv", default=None, help="append rows to this CSV")
   bm.add_argument("--json", action="store_true", help="print machine-readable results")
   bm.set_defaults(fn=lambda a: __import__("jaxplore.bench.mapper", fromlist=["main"]).main(a))
+  bc = bsub.add_parser("captioner", help="tokens/s + MFU of the XE train step; captions/s "
+                       "of greedy and beam decoding")
+  bc.add_argument("--batch", default="1,64,1024", help="comma-separated batch sizes (captions)")
+  bc.add_argument("--steps", type=int, default=10, help="timed calls per measurement")
+  bc.add_argument("--modes", default="train,greedy,beam",
+                  help="comma-separated subset of train,greedy,beam")
+  bc.add_argument("--size", default="tiny", choices=["tiny", "small", "base"],
+                  help="the paper's captioner preset")
+  bc.add_argument("--dtype", default="float32", choices=["float32", "bfloat16"],
+                  help="compute dtype (parameters stay float32)")
+  bc.add_argument("--beam", type=int, default=3, help="beam size of mode beam")
+  bc.add_argument("--tokens", type=int, default=49,
+                  help="visual tokens N per image (49 = a ViT-B/32 CLIP's 7x7 grid at 224)")
+  bc.add_argument("--feature-dim", type=int, default=768, help="visual feature width F")
+  bc.add_argument("--max-len", type=int, default=24, help="caption length in tokens")
+  bc.add_argument("--vocab", type=int, default=4000, help="vocabulary size")
+  bc.add_argument("--d-model", type=int, default=0, help="override the preset's width (0: keep)")
+  bc.add_argument("--heads", type=int, default=0, help="override the preset's heads (0: keep)")
+  bc.add_argument("--layers", type=int, default=0,
+                  help="override the preset's decoder layers (0: keep; the encoder has 3)")
+  bc.add_argument("--csv", default=None, help="append rows to this CSV")
+  bc.add_argument("--json", action="store_true", help="print machine-readable results")
+  bc.set_defaults(fn=lambda a: __import__("jaxplore.bench.captioner",
+                                          fromlist=["main"]).main(a))
 
   a, unknown = p.parse_known_args(argv)
   if unknown:

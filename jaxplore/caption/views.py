@@ -354,7 +354,8 @@ def _choose(depth: np.ndarray, code: np.ndarray, lut_instance: np.ndarray,
 
 def generate_views(split: types.Split, count: int, out: str, family: types.Family = "small",
                    size: int = 224, seed: int = 0, config: ViewsConfig | None = None,
-                   progress: bool = False) -> str:
+                   progress: bool = False, workers: int = 1,
+                   shard: tuple[int, int] | None = None) -> str:
   """Writes a described-views COCO-format folder; returns its path.
 
   Layout: out/images/<id:06d>.png (uint8 RGB, size x size) and out/captions.json with
@@ -373,6 +374,11 @@ def generate_views(split: types.Split, count: int, out: str, family: types.Famil
     seed: dataset seed, >= 0.
     config: generator settings (defaults: ViewsConfig()).
     progress: show a tqdm bar.
+    workers: > 1 runs that many `jaxplore data views --shard` subprocesses (the host half,
+      apartment generation and captioning, is the bound once rendering is on a GPU) and
+      merges their captions; the folder is identical to a one-process run.
+    shard: (i, n): only chunks c with c % n == i, captions to `captions.shard-i.json`
+      (what a worker does; `merge_shards` joins them).
   """
   from PIL import Image
 
@@ -384,6 +390,13 @@ def generate_views(split: types.Split, count: int, out: str, family: types.Famil
     raise ValueError(f"--count={count} must be >= 1")
   if seed < 0:
     raise ValueError(f"--seed={seed} must be >= 0")
+  if workers < 1:
+    raise ValueError(f"--workers={workers} must be >= 1")
+  if workers > 1:
+    if config is not None:
+      raise ValueError("workers > 1 runs the CLI, which uses the default ViewsConfig; "
+                       "pass config=None or workers=1")
+    return _run_workers(split, count, out, family, size, seed, workers, progress)
   cfg = dataclasses.replace(config or ViewsConfig(), size=size)
   camera, screen_cam = cfg.camera(), cfg.camera(min(cfg.screen_size, cfg.size))
   num_scenes = generate.num_scenes(family, split)
@@ -394,7 +407,10 @@ def generate_views(split: types.Split, count: int, out: str, family: types.Famil
   if progress:
     from tqdm import tqdm
     bar = tqdm(total=count, desc=f"views {family}/{split}", unit="view")
-  for chunk in range((count + v - 1) // v):
+  chunks = range((count + v - 1) // v)
+  if shard is not None:
+    chunks = chunks[shard[0]::shard[1]]
+  for chunk in chunks:
     index = (chunk + _SCENE_STRIDE * seed) % num_scenes
     scene = generate.generate_scene(family, split, index)
     coded = jax.device_put(slot_coded(scene))
@@ -432,14 +448,64 @@ def generate_views(split: types.Split, count: int, out: str, family: types.Famil
     bar.close()
   info = dict(generator="jaxplore.caption.views", family=family, split=split, seed=seed,
               count=count, camera=dataclasses.asdict(camera), config=dataclasses.asdict(cfg))
-  with open(os.path.join(out, "captions.json"), "w") as f:
+  name = "captions.json" if shard is None else f"captions.shard-{shard[0]}.json"
+  with open(os.path.join(out, name), "w") as f:
     json.dump(dict(info=info, images=images, annotations=annotations), f, indent=1)
   return out
 
 
+def merge_shards(out: str, num_shards: int) -> str:
+  """Joins `captions.shard-{0..n-1}.json` into `captions.json` (ids sorted, annotation ids
+  renumbered in image order, as a one-process run writes them) and removes the shards."""
+  images, annotations, info = [], [], None
+  for i in range(num_shards):
+    path = os.path.join(out, f"captions.shard-{i}.json")
+    with open(path) as f:
+      part = json.load(f)
+    info = part["info"]
+    images += part["images"]
+    annotations += part["annotations"]
+  images.sort(key=lambda im: im["id"])
+  order = {im["id"]: n for n, im in enumerate(images)}
+  annotations.sort(key=lambda a: (order[a["image_id"]], a["id"]))
+  annotations = [dict(a, id=n) for n, a in enumerate(annotations)]
+  with open(os.path.join(out, "captions.json"), "w") as f:
+    json.dump(dict(info=info, images=images, annotations=annotations), f, indent=1)
+  for i in range(num_shards):
+    os.remove(os.path.join(out, f"captions.shard-{i}.json"))
+  return out
+
+
+def _run_workers(split, count, out, family, size, seed, workers, progress) -> str:
+  import subprocess
+  import sys
+  # Each worker is its own process (own JAX runtime): the host work is Python, and threads
+  # would share one GIL. GPU workers must not each pre-allocate most of the device memory.
+  env = dict(os.environ, XLA_PYTHON_CLIENT_PREALLOCATE="false")
+  procs = [subprocess.Popen(
+      [sys.executable, "-m", "jaxplore.cli", "data", "views", "--split", split,
+       "--count", str(count), "--out", out, "--family", family, "--size", str(size),
+       "--seed", str(seed), "--shard", f"{i}/{workers}"],
+      env=env, stdout=subprocess.DEVNULL, stderr=None if (progress and i == 0) else
+      subprocess.DEVNULL) for i in range(workers)]
+  codes = [p.wait() for p in procs]
+  if any(codes):
+    raise RuntimeError(f"view workers exited with {codes}; rerun with --workers 1 to see why")
+  return merge_shards(out, workers)
+
+
 def cli(a) -> None:
   """`jaxplore data views`: generates the folder and prints its path and a summary."""
+  shard = None
+  if a.shard:
+    try:
+      i, n = (int(x) for x in a.shard.split("/"))
+      assert 0 <= i < n
+    except (ValueError, AssertionError):
+      raise SystemExit(f"--shard={a.shard!r}: expected I/N with 0 <= I < N, e.g. 0/4")
+    shard = (i, n)
   path = generate_views(a.split, a.count, a.out, family=a.family, size=a.size, seed=a.seed,
-                        progress=True)
+                        progress=shard is None or shard[0] == 0, workers=a.workers,
+                        shard=shard)
   print(json.dumps(dict(out=path, images=a.count, family=a.family, split=a.split,
                         size=a.size, seed=a.seed)))

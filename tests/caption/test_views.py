@@ -106,6 +106,21 @@ def test_deterministic_and_seeded(folder, tmp_path):
   assert data.load_caption_folder(short).captions == a.captions[:4]
 
 
+def test_shards_merge_to_the_one_process_folder(folder, tmp_path):
+  # What `--workers N` runs: each shard writes its chunks, merge_shards joins them.
+  out = str(tmp_path / "sharded")
+  for i in range(2):
+    views.generate_views("train", COUNT, out, family="small", size=64, config=CFG,
+                         shard=(i, 2))
+  views.merge_shards(out, 2)
+  with open(os.path.join(folder, "captions.json")) as f, \
+       open(os.path.join(out, "captions.json")) as g:
+    assert json.load(f) == json.load(g)
+  assert sorted(os.listdir(out)) == ["captions.json", "images"]
+  with pytest.raises(ValueError, match="workers"):
+    views.generate_views("train", 1, out, workers=0)
+
+
 def test_tokenizer_round_trips(folder):
   caps = [c for cs in data.load_caption_folder(folder).captions for c in cs]
   tok = tok_lib.train_tokenizer(caps, vocab_size=500)
