@@ -122,6 +122,11 @@ def _signature(flat: dict[str, Any]) -> dict[str, tuple[tuple[int, ...], str]]:
 # The manager.
 
 
+# Shipped weights live in git, where each file must stay under 16 MB: OCDBT otherwise packs a
+# whole checkpoint into one data file. Arrays are split across files at this target size.
+DATA_FILE_BYTES = 8 * 2**20
+
+
 class Checkpointer:
   """Saves and restores one run's train state: `workdir/checkpoints/<step>`.
 
@@ -136,7 +141,7 @@ class Checkpointer:
     # Handlers named up front, so a fresh process can read metadata before any save.
     self._manager = ocp.CheckpointManager(
         self.directory, options=options,
-        item_handlers={"state": ocp.StandardCheckpointHandler(),
+        item_handlers={"state": ocp.PyTreeCheckpointHandler(),
                        "sidecar": ocp.JsonCheckpointHandler()})
 
   def latest_step(self) -> int | None:
@@ -153,7 +158,7 @@ class Checkpointer:
     """Writes `state` (any pytree of arrays) and the JSON-able `sidecar` at `step`."""
     nested = _nest({p: np.asarray(x) for p, x in flatten(jax.device_get(state)).items()})
     self._manager.save(int(step), args=ocp.args.Composite(
-        state=ocp.args.StandardSave(nested), sidecar=ocp.args.JsonSave(sidecar)), force=True)
+        state=ocp.args.PyTreeSave(nested, ocdbt_target_data_file_size=DATA_FILE_BYTES), sidecar=ocp.args.JsonSave(sidecar)), force=True)
     self._manager.wait_until_finished()
 
   def read_sidecar(self, step: int | None = None) -> dict:
@@ -180,7 +185,9 @@ class Checkpointer:
     abstract = _nest({p: jax.ShapeDtypeStruct(np.shape(x), x.dtype)
                       for p, x in target_flat.items()})
     restored = self._manager.restore(step, args=ocp.args.Composite(
-        state=ocp.args.StandardRestore(abstract)))["state"]
+        state=ocp.args.PyTreeRestore(
+            abstract, restore_args=ocp.checkpoint_utils.construct_restore_args(abstract))
+    ))["state"]
     flat = _unnest(restored)
     treedef = jax.tree_util.tree_structure(like)
     # flatten() walks leaves in treedef order, so its keys line up with the treedef.
@@ -190,7 +197,7 @@ class Checkpointer:
     """{path: array} as saved, with no target (for tools that only need some arrays)."""
     step = self._resolve(step)
     restored = self._manager.restore(step, args=ocp.args.Composite(
-        state=ocp.args.StandardRestore()))["state"]
+        state=ocp.args.PyTreeRestore()))["state"]
     return _unnest(restored)
 
   def _resolve(self, step: int | None) -> int:

@@ -1,5 +1,6 @@
 """Orbax checkpoints: save -> drop everything -> restore; shape mismatch; model rebuild."""
 import json
+import os
 
 import jax
 import jax.numpy as jnp
@@ -83,3 +84,15 @@ def test_missing_checkpoint(tmp_path):
   with pytest.raises(FileNotFoundError, match="no checkpoint"):
     ck.restore({"a": jnp.zeros(2)})
   ck.close()
+
+
+def test_data_files_stay_under_the_repo_limit(tmp_path):
+  # Shipped weights are checkpoints in git, 16 MB a file at most: OCDBT splits at 8 MB.
+  rng = np.random.default_rng(0)  # random: OCDBT compresses constant arrays to nothing
+  state = {"a": rng.standard_normal((3, 1000, 1000), np.float32),
+           "b": rng.standard_normal((2000, 1000), np.float32)}
+  ckpt = ckpt_lib.Checkpointer(str(tmp_path))
+  ckpt.save(0, state, {})
+  sizes = [os.path.getsize(os.path.join(r, f)) for r, _, fs in os.walk(tmp_path) for f in fs]
+  assert sum(sizes) > 16 * 2**20 and max(sizes) <= 16 * 2**20
+  assert np.array_equal(ckpt.restore(state)["b"], state["b"])
