@@ -81,7 +81,9 @@ def main(argv=None):
   e.add_argument("--mapper-checkpoint", default="auto", metavar="DIR",
                  help="mapper + pose estimator weights: a `jaxplore train mapper` workdir; "
                       "'auto' (default) uses weights/mapper/ if it holds a checkpoint, else "
-                      "the geometric mapper with raw odometry; 'none' forces the latter")
+                      "the geometric mapper with raw odometry; 'none' forces the latter; "
+                      "'scan-match' the geometric mapper with the parameter-free "
+                      "scan-matching pose estimator")
   e.add_argument("--captioner-checkpoint", default="auto", metavar="DIR",
                  help="captioner weights (a `jaxplore train captioner` workdir) to caption the "
                       "view every 25 steps; 'auto' (default) uses weights/captioner/ if it holds "
@@ -138,16 +140,26 @@ def main(argv=None):
   ev = sub.add_parser("evaluate", help="evaluate a trained part (captioner: COCO metrics)")
   evsub = ev.add_subparsers(dest="part", required=True)
   ec = evsub.add_parser("captioner", help="decode a split and score it: BLEU-1..4, METEOR, "
-                        "ROUGE-L, CIDEr-D, CLIP-S (SPICE unavailable offline)")
-  ec.add_argument("--checkpoint", required=True, metavar="DIR",
+                        "ROUGE-L, CIDEr-D, CLIP-S (SPICE unavailable offline)",
+                        epilog="Without Java (the COCO scorers need it): --checkpoint DIR "
+                        "--no-coco here, then --rescore <its JSON> on a machine with Java.")
+  ec.add_argument("--checkpoint", default=None, metavar="DIR",
                   help="a `jaxplore train captioner` workdir (latest step)")
+  ec.add_argument("--no-coco", action="store_true",
+                  help="decode and compute CLIP-S only (no Java needed); the JSON's COCO "
+                       "metrics are null until --rescore")
+  ec.add_argument("--rescore", default=None, metavar="FILE",
+                  help="compute BLEU/METEOR/ROUGE-L/CIDEr-D of a --no-coco JSON (no model, no "
+                       "decoding; needs Java), keeping its CLIP-S")
   ec.add_argument("--split", default="test", choices=["train", "val", "test"])
   ec.add_argument("--beam", type=int, default=3, help="beam size (1 = greedy)")
   ec.add_argument("--data", default=None, metavar="DIR",
                   help="COCO-format folder instead of the run config's data.<split>_dir")
   ec.add_argument("--max-images", type=int, default=0, help="first N views only (0 = all)")
   ec.add_argument("--out", default=None,
-                  help="JSON path (default <checkpoint>/eval-<split>-beam<k>.json)")
+                  help="JSON path (default <checkpoint>/eval-<split>-beam<k>.json, "
+                       "...-nococo.json with --no-coco; with --rescore, next to FILE without "
+                       "its -nococo suffix)")
   ec.set_defaults(fn=lambda a: __import__("jaxplore.eval.evaluate_captioner",
                                           fromlist=["cli"]).cli(a))
 

@@ -1,4 +1,5 @@
-"""What every benchmark shares: the commit stamp and the CSV/JSON output of result rows."""
+"""What every benchmark shares: the commit stamp, the CSV/JSON output of result rows, and
+XLA's FLOP count with the peak table that turns it into MFU."""
 from __future__ import annotations
 
 import csv
@@ -6,6 +7,15 @@ import datetime
 import json
 import os
 import subprocess
+
+# Peak dense bf16 FLOP/s per device kind (vendor datasheets, without sparsity). Matched by
+# substring of `device.device_kind`, first hit wins (so PCIe before the SXM default).
+PEAK_BF16 = (
+    ("H100 PCIe", 756e12),
+    ("H100", 989e12),     # SXM
+    ("H200", 989e12),
+    ("A100", 312e12),
+)
 
 
 def commit() -> str:
@@ -33,3 +43,48 @@ def finish(rows: list[dict], command: str, csv_path: str | None, print_json: boo
   if print_json:
     print(json.dumps(rows, indent=1))
   return rows
+
+
+def peak_flops(device_kind: str) -> float | None:
+  """Peak dense bf16 FLOP/s of a device kind, or None if unknown (CPU)."""
+  for name, peak in PEAK_BF16:
+    if name.lower() in device_kind.lower():
+      return peak
+  return None
+
+
+def xla_flops(lowered) -> float | None:
+  """XLA's FLOP count of a lowered program, `jax.jit(f).lower(...)` (None if none is given).
+
+  Counted on the lowered, not the compiled, module: the GPU backend turns convolutions and
+  matmuls into cuDNN / cuBLAS custom calls that its cost analysis does not count (an H100
+  row of the paper-size mapper read 0.1 GFLOP/frame compiled, 10.1 lowered; CPU agrees with
+  the lowered count within 0.1 %). The lowered count is the same on every backend.
+  """
+  try:
+    cost = lowered.cost_analysis()
+  except Exception:  # some backends do not implement it: report null, never a guess
+    return None
+  if isinstance(cost, (list, tuple)):
+    cost = cost[0] if cost else None
+  f = (cost or {}).get("flops")
+  return float(f) if f is not None and f >= 0 else None
+
+
+def mfu(achieved_flops_per_s: float | None, device_kind: str, dtype: str):
+  """(peak FLOP/s, MFU, note): MFU = achieved / bf16 dense peak, None where unknown.
+
+  The note says why MFU is null (a device without a known peak, CPU included; no FLOP
+  count), or that float32 compute is measured against the bf16 peak.
+  """
+  peak = peak_flops(device_kind)
+  value = (achieved_flops_per_s / peak
+           if achieved_flops_per_s is not None and peak is not None else None)
+  note = ""
+  if peak is None:
+    note = f"no peak FLOP/s known for device kind {device_kind!r} (CPU): MFU not reported"
+  elif achieved_flops_per_s is None:
+    note = "XLA gave no FLOP count: MFU not reported"
+  elif dtype != "bfloat16":
+    note = f"{dtype} compute against the bf16 dense peak"
+  return peak, value, note

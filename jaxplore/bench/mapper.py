@@ -11,7 +11,7 @@ Inference runs `--steps` steps of the vmapped `map_step` in ONE jitted `lax.scan
 runs `--steps` calls of the jitted, donated train step. Compilation is timed apart, one
 warm-up run follows, then the timed run ends in `block_until_ready`.
 
-FLOPs are XLA's (`jitted.lower(...).compile().cost_analysis()['flops']`) for ONE step of the
+FLOPs are XLA's (`jitted.lower(...).cost_analysis()['flops']`, see `common.xla_flops`) for ONE step of the
 batch (cost analysis counts a while-loop body once; `_loop_trip_factor` checks it), / B.
 MFU = achieved FLOP/s / peak dense bf16 FLOP/s of the device (`PEAK_BF16`); on a device not in
 the table (CPU included) MFU is null and the row says why. In float32 the bf16 peak is not
@@ -38,34 +38,10 @@ from jaxplore.mapping import train as train_lib
 
 MODES = ("geometric", "neural", "train")
 
-# Peak dense bf16 FLOP/s per device kind (vendor datasheets, without sparsity). Matched by
-# substring of `device.device_kind`, first hit wins (so PCIe before the SXM default).
-PEAK_BF16 = (
-    ("H100 PCIe", 756e12),
-    ("H100", 989e12),     # SXM
-    ("H200", 989e12),
-    ("A100", 312e12),
-)
-
-
-def peak_flops(device_kind: str) -> float | None:
-  """Peak dense bf16 FLOP/s of a device kind, or None if unknown (CPU)."""
-  for name, peak in PEAK_BF16:
-    if name.lower() in device_kind.lower():
-      return peak
-  return None
-
-
-def _flops(compiled) -> float | None:
-  """XLA's FLOP count of a compiled program (None if the backend gives none)."""
-  try:
-    cost = compiled.cost_analysis()
-  except Exception:  # some backends do not implement it: report null, never a guess
-    return None
-  if isinstance(cost, (list, tuple)):
-    cost = cost[0] if cost else None
-  f = (cost or {}).get("flops")
-  return float(f) if f is not None and f >= 0 else None
+# The peak table and XLA's FLOP count are shared with the other benches (bench.common).
+PEAK_BF16 = common.PEAK_BF16
+peak_flops = common.peak_flops
+_flops = common.xla_flops
 
 
 @functools.lru_cache(maxsize=None)
@@ -78,7 +54,7 @@ def _loop_trip_factor(steps: int) -> float:
   x = jnp.ones((64, 64), jnp.float32)
   def scan(n):
     f = jax.jit(lambda x: jax.lax.scan(lambda c, _: (c @ c, None), x, None, length=n)[0])
-    return _flops(f.lower(x).compile())
+    return _flops(f.lower(x))
   one, many = scan(1), scan(max(steps, 2))
   if not one or not many:
     return 1.0
@@ -149,11 +125,12 @@ def measure_inference(mode: str, batch: int, steps: int, width: float, dtype: st
     return jax.lax.scan(body, ms, (odo, jnp.arange(steps, dtype=jnp.int32)))
 
   t0 = time.perf_counter()
-  compiled = jax.jit(rollout).lower(ms0, rgb, depth, odo, params).compile()
+  lowered = jax.jit(rollout).lower(ms0, rgb, depth, odo, params)
+  compiled = lowered.compile()
   compile_s = time.perf_counter() - t0
   # XLA's cost analysis (jax 0.10 / CPU) counts a while-loop body once, so the compiled
   # scan's FLOPs are one step's; `_loop_trip_factor` checks that on this backend.
-  flops = _flops(compiled)
+  flops = _flops(lowered)
   if flops is not None and steps > 1:
     flops /= _loop_trip_factor(steps)
   sec = _time_compiled(compiled, (ms0, rgb, depth, odo, params), steps)
@@ -178,9 +155,10 @@ def measure_train(batch: int, steps: int, width: float, dtype: str, obs: dict,
   b = jax.tree.map(jnp.array, b)  # materialise the broadcasts (a real batch is dense)
   train_step = train_lib.make_train_step(models)
   t0 = time.perf_counter()
-  compiled = train_step.lower(state, b).compile()
+  lowered = train_step.lower(state, b)
+  compiled = lowered.compile()
   compile_s = time.perf_counter() - t0
-  flops = _flops(compiled)
+  flops = _flops(lowered)
   state, m = compiled(state, b)  # warm-up (the state is donated: thread it through)
   jax.block_until_ready(m)
   t = time.perf_counter()
@@ -198,15 +176,7 @@ def _row(mode, batch, steps, width, dtype, sec_per_step, compile_s, flops, map_b
   fps = batch / sec_per_step
   per_frame = flops / batch if flops is not None else None
   achieved = per_frame * fps if per_frame is not None else None
-  peak = peak_flops(device)
-  mfu = achieved / peak if (achieved is not None and peak is not None) else None
-  note = ""
-  if peak is None:
-    note = f"no peak FLOP/s known for device kind {device!r} (CPU): MFU not reported"
-  elif achieved is None:
-    note = "XLA gave no FLOP count: MFU not reported"
-  elif dtype != "bfloat16":
-    note = f"{dtype} compute against the bf16 dense peak"
+  peak, mfu, note = common.mfu(achieved, device, dtype)
   return dict(impl="jax", mode=mode, batch=batch, steps=steps, width=width, dtype=dtype,
               frames_per_s=fps, step_ms=1e3 * sec_per_step, compile_s=compile_s,
               flops_per_frame=per_frame, achieved_flops_per_s=achieved, peak_flops_per_s=peak,

@@ -46,6 +46,8 @@ class CaptionerConfig:
   mlp_ratio: feed-forward width / d_model.
   max_len: most tokens a caption may have, [BOS] included (positional table size).
   kind: "grid" or "region".
+  dtype: compute dtype of the layers ("bfloat16" on GPU); parameters stay float32, and the
+    attention logits, the LayerNorm statistics and the output logits are float32 either way.
   """
   vocab_size: int
   feature_dim: int
@@ -60,6 +62,7 @@ class CaptionerConfig:
   bos_id: int = BOS_ID
   eos_id: int = EOS_ID
   pad_id: int = PAD_ID
+  dtype: Literal["float32", "bfloat16"] = "float32"
 
 
 def captioner_config(size: Literal["tiny", "small", "base"], vocab_size: int,
@@ -87,12 +90,12 @@ class DecodeCache(NamedTuple):
 class MHA(nnx.Module):
   """Multi-head attention split into K/V projection and attention, for caching."""
 
-  def __init__(self, d: int, heads: int, rngs: nnx.Rngs):
+  def __init__(self, d: int, heads: int, rngs: nnx.Rngs, dtype=None):
     self.heads = heads
-    self.q = nnx.Linear(d, d, rngs=rngs)
-    self.k = nnx.Linear(d, d, rngs=rngs)
-    self.v = nnx.Linear(d, d, rngs=rngs)
-    self.o = nnx.Linear(d, d, rngs=rngs)
+    self.q = nnx.Linear(d, d, dtype=dtype, rngs=rngs)
+    self.k = nnx.Linear(d, d, dtype=dtype, rngs=rngs)
+    self.v = nnx.Linear(d, d, dtype=dtype, rngs=rngs)
+    self.o = nnx.Linear(d, d, dtype=dtype, rngs=rngs)
 
   def _split(self, x):
     b, t, d = x.shape
@@ -119,23 +122,25 @@ class MHA(nnx.Module):
 
 
 class FeedForward(nnx.Module):
-  def __init__(self, d: int, hidden: int, rngs: nnx.Rngs):
-    self.fc1 = nnx.Linear(d, hidden, rngs=rngs)
-    self.fc2 = nnx.Linear(hidden, d, rngs=rngs)
+  def __init__(self, d: int, hidden: int, rngs: nnx.Rngs, dtype=None):
+    self.fc1 = nnx.Linear(d, hidden, dtype=dtype, rngs=rngs)
+    self.fc2 = nnx.Linear(hidden, d, dtype=dtype, rngs=rngs)
 
   def __call__(self, x):
     return self.fc2(jax.nn.gelu(self.fc1(x)))
 
 
 def _ln(cfg: CaptionerConfig, rngs):
-  return nnx.LayerNorm(cfg.d_model, epsilon=cfg.layer_norm_eps, rngs=rngs)
+  return nnx.LayerNorm(cfg.d_model, epsilon=cfg.layer_norm_eps, dtype=jnp.dtype(cfg.dtype),
+                       rngs=rngs)
 
 
 class EncoderLayer(nnx.Module):
   def __init__(self, cfg: CaptionerConfig, rngs: nnx.Rngs):
     self.ln1, self.ln2 = _ln(cfg, rngs), _ln(cfg, rngs)
-    self.attn = MHA(cfg.d_model, cfg.num_heads, rngs)
-    self.ff = FeedForward(cfg.d_model, cfg.mlp_ratio * cfg.d_model, rngs)
+    self.attn = MHA(cfg.d_model, cfg.num_heads, rngs, jnp.dtype(cfg.dtype))
+    self.ff = FeedForward(cfg.d_model, cfg.mlp_ratio * cfg.d_model, rngs,
+                          jnp.dtype(cfg.dtype))
 
   def __call__(self, x, mask):
     h = self.ln1(x)
@@ -146,9 +151,10 @@ class EncoderLayer(nnx.Module):
 class DecoderLayer(nnx.Module):
   def __init__(self, cfg: CaptionerConfig, rngs: nnx.Rngs):
     self.ln1, self.ln2, self.ln3 = _ln(cfg, rngs), _ln(cfg, rngs), _ln(cfg, rngs)
-    self.self_attn = MHA(cfg.d_model, cfg.num_heads, rngs)
-    self.cross_attn = MHA(cfg.d_model, cfg.num_heads, rngs)
-    self.ff = FeedForward(cfg.d_model, cfg.mlp_ratio * cfg.d_model, rngs)
+    self.self_attn = MHA(cfg.d_model, cfg.num_heads, rngs, jnp.dtype(cfg.dtype))
+    self.cross_attn = MHA(cfg.d_model, cfg.num_heads, rngs, jnp.dtype(cfg.dtype))
+    self.ff = FeedForward(cfg.d_model, cfg.mlp_ratio * cfg.d_model, rngs,
+                          jnp.dtype(cfg.dtype))
 
   def __call__(self, x, self_k, self_v, self_mask, cross_k, cross_v, cross_mask):
     x = x + self.self_attn.attend(self.ln1(x), self_k, self_v, self_mask)
@@ -162,13 +168,14 @@ class Captioner(nnx.Module):
   def __init__(self, cfg: CaptionerConfig, rngs: nnx.Rngs):
     self.cfg = cfg
     d = cfg.d_model
-    self.visual_proj = nnx.Linear(cfg.feature_dim, d, rngs=rngs)
+    dtype = jnp.dtype(cfg.dtype)
+    self.visual_proj = nnx.Linear(cfg.feature_dim, d, dtype=dtype, rngs=rngs)
     self.visual_ln = _ln(cfg, rngs)
     if cfg.kind == "region":
-      self.box_proj = nnx.Linear(4, d, rngs=rngs)
+      self.box_proj = nnx.Linear(4, d, dtype=dtype, rngs=rngs)
     self.enc_layers = nnx.List([EncoderLayer(cfg, rngs) for _ in range(cfg.enc_layers)])
     self.enc_ln = _ln(cfg, rngs)
-    self.token_embed = nnx.Embed(cfg.vocab_size, d,
+    self.token_embed = nnx.Embed(cfg.vocab_size, d, dtype=dtype,
                                  embedding_init=nnx.initializers.normal(d ** -0.5), rngs=rngs)
     self.pos_embed = nnx.Embed(cfg.max_len, d,
                                embedding_init=nnx.initializers.normal(0.02), rngs=rngs)
@@ -219,7 +226,10 @@ class Captioner(nnx.Module):
       float32 [B, L, V] next-token logits (position i predicts token i + 1).
     """
     b, l = tokens.shape
-    x = self.token_embed(tokens) + self.pos_embed.embedding[...][None, :l]
+    x = self.token_embed(tokens)
+    # The raw positional table is float32: cast it, so the residual stream keeps the
+    # compute dtype (a no-op in float32).
+    x = x + self.pos_embed.embedding[...][None, :l].astype(x.dtype)
     causal = jnp.tril(jnp.ones((l, l), bool))[None, None]
     cross = mem_mask[:, None, None, :]
     for layer in self.dec_layers:
@@ -259,8 +269,9 @@ class Captioner(nnx.Module):
     Returns:
       (logits float32 [B, V] for position t + 1, cache with position t written).
     """
-    x = self.token_embed(token)[:, None] + jax.lax.dynamic_slice_in_dim(
-        self.pos_embed.embedding[...], t, 1)[None]
+    x = self.token_embed(token)[:, None]
+    x = x + jax.lax.dynamic_slice_in_dim(self.pos_embed.embedding[...], t, 1)[None].astype(
+        x.dtype)
     max_len = cache.self_k.shape[2]
     # Keys at positions ≤ t are real; later slots are still zeros and must be masked.
     self_mask = (jnp.arange(max_len) <= t)[None, None, None, :]

@@ -1,21 +1,33 @@
 """`jaxplore evaluate captioner`: COCO metrics and CLIP-S of a trained captioner on a split.
 
-    from jaxplore.eval.evaluate_captioner import evaluate
+    from jaxplore.eval.evaluate_captioner import evaluate, rescore
     result = evaluate("runs/captioner-tiny", split="test", beam=3)
+    # On a machine without Java: decode + CLIP-S now, the COCO metrics later elsewhere.
+    part = evaluate("runs/captioner-tiny", split="test", beam=3, coco=False)
+    result = rescore(part["out"])          # no model, no JAX: Java + pycocoevalcap only
 
 Steps: rebuild the captioner from its checkpoint alone (`train.captioner.load_captioner`)
 and the CLIP it was trained on (sidecar `clip_workdir`, `train.clip.load_clip`); compute the
 split's features as in training (grid or regions); decode every view (beam search, or greedy
-for beam 1, in fixed-size batches); score with `CaptionScorer` (pycocoevalcap: BLEU-1..4,
-METEOR, ROUGE-L, CIDEr-D; SPICE is reported unavailable with its reason, never estimated)
-and CLIP-S (Hessel et al. 2021) with our CLIP. The split's folder is the run config's
-`data.<split>_dir` (generated first if missing, like training) unless `data_dir` is given.
+for beam 1, in fixed-size batches); CLIP-S (Hessel et al. 2021) with our CLIP; then score the
+(image id, caption, references) rows with `CaptionScorer` (pycocoevalcap: BLEU-1..4, METEOR,
+ROUGE-L, CIDEr-D; SPICE is reported unavailable with its reason, never estimated). The
+split's folder is the run config's `data.<split>_dir` (generated first if missing, like
+training) unless `data_dir` is given.
 
-Writes `<out>` (default `<checkpoint>/eval-<split>-beam<k>.json`): the metrics, the run's
-step and every (image id, caption, references) row. Host code, not jittable.
+pycocoevalcap's PTB tokenizer and METEOR are Java programs. `coco=False` (`--no-coco`) skips
+them: the JSON holds every row and the CLIP-S, the COCO metric values are null and its
+"coco" field says so and gives the `--rescore` command. `rescore(path)` (`--rescore FILE`)
+reads such a JSON and fills in the COCO metrics with the same scorer code as a direct
+evaluation, so both give the same numbers.
+
+Writes `<out>` (default `<checkpoint>/eval-<split>-beam<k>.json`, `...-nococo.json` with
+coco=False): the metrics, the run's step, a "coco" field ({"computed": bool, ...}) and
+every (image id, caption, references, CIDEr-D, CLIP-S) row. Host code, not jittable.
 
 Errors: `CheckpointMismatchError` for a checkpoint that does not fit its model or a CLIP whose
-features don't fit the captioner; `JavaNotFoundError` (from caption_metrics) without Java.
+features don't fit the captioner; `JavaNotFoundError` (from caption_metrics) without Java;
+`ValueError` for a `--rescore` file that is not such a JSON.
 """
 from __future__ import annotations
 
@@ -26,11 +38,14 @@ import numpy as np
 
 METRICS = ("BLEU-1", "BLEU-2", "BLEU-3", "BLEU-4", "METEOR", "ROUGE-L", "CIDEr-D", "SPICE",
            "CLIP-S")
+COCO_METRICS = ("BLEU-1", "BLEU-2", "BLEU-3", "BLEU-4", "METEOR", "ROUGE-L", "CIDEr-D")
+NOCOCO_SUFFIX = "-nococo"
+ROW_KEYS = ("image_id", "caption", "references", "CIDEr-D", "CLIP-S")
 
 
 def evaluate(checkpoint: str, split: str = "test", beam: int = 3, out: str | None = None,
              data_dir: str | None = None, max_images: int = 0, chunk: int = 32,
-             meteor: bool = True) -> dict:
+             meteor: bool = True, coco: bool = True) -> dict:
   """Decodes `split` with the captioner of `checkpoint` and scores it.
 
   Args:
@@ -42,10 +57,13 @@ def evaluate(checkpoint: str, split: str = "test", beam: int = 3, out: str | Non
     max_images: evaluate only the first views (0 = all).
     chunk: images per decode call.
     meteor: False skips METEOR (its JVM is the slow part of the scorer).
+    coco: False computes CLIP-S only (no Java needed); the COCO metrics are null until
+      `rescore(out)`.
 
   Returns:
-    {"metrics": {name: float | None}, "SPICE_reason", "step", "split", "beam", "images",
-     "out"}; metric values are fractions (x100 for the paper's tables), CLIP-S in [0, 2.5].
+    {"metrics": {name: float | None}, "SPICE_reason", "coco", "step", "split", "beam",
+     "images", "data", "out"}; metric values are fractions (x100 for the paper's tables),
+     CLIP-S in [0, 2.5].
   """
   from jaxplore.caption import data as data_lib
   from jaxplore.caption import tokenizer as tok_lib
@@ -57,7 +75,8 @@ def evaluate(checkpoint: str, split: str = "test", beam: int = 3, out: str | Non
     raise ValueError(f"--split {split!r}: choose train, val or test")
   if beam < 1:
     raise ValueError(f"--beam {beam} must be >= 1")
-  caption_metrics.require_java()  # fail before minutes of decoding, not after
+  if coco:
+    caption_metrics.require_java()  # fail before minutes of decoding, not after
   cap = cap_job.load_captioner(checkpoint)
   side = cap.sidecar
   clip = clip_job.load_clip(side["clip_workdir"])
@@ -76,11 +95,6 @@ def evaluate(checkpoint: str, split: str = "test", beam: int = 3, out: str | Non
   cands = cap_job.caption_split(cap.graphdef, cap.params, feats, cap.tokenizer,
                                 cap.config.max_len, chunk, beam=beam)
 
-  scorer = caption_metrics.CaptionScorer(meteor=meteor)
-  try:
-    scores = scorer.score(ds.references(), dict(zip(ds.image_ids, cands)))
-  finally:
-    scorer.close()
   images = clip_job.load_uint8(ds, clip.image_size)
   ids = tok_lib.encode_captions(clip.tokenizer, cands, clip.text_len)
   # CLIP-S per image, in batches (the CLIP's own image normalisation).
@@ -89,43 +103,177 @@ def evaluate(checkpoint: str, split: str = "test", beam: int = 3, out: str | Non
   txt = clip_job.batched(enc_txt, (clip.state,), ids, chunk)
   clip_s = caption_metrics.clip_s_from_embeddings(img, txt)
 
-  metrics = {k: scores[k] for k in METRICS if k in scores}
+  suffix = "" if coco else NOCOCO_SUFFIX
+  out = os.path.abspath(out or os.path.join(checkpoint, f"eval-{split}-beam{beam}{suffix}.json"))
+  metrics = {k: None for k in METRICS}
   metrics["CLIP-S"] = float(np.mean(clip_s))
-  out = out or os.path.join(checkpoint, f"eval-{split}-beam{beam}.json")
-  result = {"metrics": metrics, "SPICE_reason": scores["SPICE_reason"], "step": cap.step,
-            "split": split, "beam": beam, "images": len(ds), "data": os.path.abspath(ds.root),
-            "out": os.path.abspath(out)}
-  rows = [{"image_id": i, "caption": c, "references": r, "CIDEr-D": float(s),
-           "CLIP-S": float(cs)}
-          for i, c, r, s, cs in zip(ds.image_ids, cands, ds.captions,
-                                    scores["per_image"]["CIDEr-D"], clip_s)]
+  doc = {"metrics": metrics, "SPICE_reason": caption_metrics.SPICE_UNAVAILABLE,
+         "coco": _not_computed(out), "step": cap.step, "split": split, "beam": beam,
+         "images": len(ds), "data": os.path.abspath(ds.root), "out": out,
+         "captions": [{"image_id": i, "caption": c, "references": list(r), "CIDEr-D": None,
+                       "CLIP-S": float(cs)}
+                      for i, c, r, cs in zip(ds.image_ids, cands, ds.captions, clip_s)]}
+  if coco:
+    doc = score_document(doc, meteor)
+  return _write(doc, out)
+
+
+def _not_computed(path: str) -> dict:
+  return {"computed": False,
+          "reason": "--no-coco: pycocoevalcap's PTB tokenizer and METEOR need Java, so BLEU, "
+                    "METEOR, ROUGE-L and CIDEr-D were not computed (null); CLIP-S was",
+          "how": f"on a machine with Java: jaxplore evaluate captioner --rescore {path}"}
+
+
+def score_document(doc: dict, meteor: bool = True) -> dict:
+  """Fills the COCO metrics of an evaluation document from its rows (CLIP-S kept).
+
+  Args:
+    doc: {"metrics": {...}, "captions": [{"image_id", "caption", "references", "CLIP-S",
+      ...}], ...}, as `evaluate` builds it (checked by `check_document`).
+    meteor: False leaves METEOR null.
+
+  Returns:
+    A new document: metrics BLEU-1..4, METEOR, ROUGE-L, CIDEr-D (fractions), SPICE None with
+    its reason, per-row CIDEr-D, "coco": {"computed": True}.
+  """
+  from jaxplore.eval import caption_metrics
+
+  rows = doc["captions"]
+  refs = {r["image_id"]: list(r["references"]) for r in rows}
+  cands = {r["image_id"]: r["caption"] for r in rows}
+  scorer = caption_metrics.CaptionScorer(meteor=meteor)
+  try:
+    scores = scorer.score(refs, cands)
+  finally:
+    scorer.close()
+  metrics = dict(doc["metrics"])
+  metrics.update({k: scores[k] for k in COCO_METRICS})
+  metrics["SPICE"] = None
+  # per_image follows the references' key order, i.e. the rows' order.
+  new_rows = [dict(r, **{"CIDEr-D": float(c)})
+              for r, c in zip(rows, scores["per_image"]["CIDEr-D"])]
+  return dict(doc, metrics=metrics, SPICE_reason=scores["SPICE_reason"],
+              coco={"computed": True}, captions=new_rows)
+
+
+def check_document(doc, path: str) -> None:
+  """Raises ValueError unless `doc` is an `evaluate captioner` JSON with rows to score."""
+  def bad(why):
+    return ValueError(f"{path} is not a `jaxplore evaluate captioner` JSON (as --no-coco "
+                      f"writes): {why}")
+  if not isinstance(doc, dict):
+    raise bad(f"the top level is a {type(doc).__name__}, not an object")
+  missing = [k for k in ("metrics", "captions") if k not in doc]
+  if missing:
+    raise bad(f"no {' or '.join(repr(k) for k in missing)} field")
+  if not isinstance(doc["metrics"], dict) or not isinstance(doc["metrics"].get("CLIP-S"),
+                                                            (int, float)):
+    raise bad("'metrics' has no numeric 'CLIP-S'")
+  rows = doc["captions"]
+  if not isinstance(rows, list) or not rows:
+    raise bad("'captions' is not a non-empty list of rows")
+  seen = set()
+  for i, r in enumerate(rows):
+    if not isinstance(r, dict) or any(k not in r for k in ("image_id", "caption",
+                                                           "references")):
+      raise bad(f"captions[{i}] lacks image_id, caption or references")
+    if not isinstance(r["caption"], str):
+      raise bad(f"captions[{i}].caption is not a string")
+    refs = r["references"]
+    if not isinstance(refs, list) or not refs or not all(isinstance(x, str) for x in refs):
+      raise bad(f"captions[{i}].references is not a non-empty list of strings")
+    if r["image_id"] in seen:
+      raise bad(f"image_id {r['image_id']!r} appears twice")
+    seen.add(r["image_id"])
+  if "images" in doc and doc["images"] != len(rows):
+    raise bad(f"'images' is {doc['images']} but there are {len(rows)} caption rows")
+
+
+def rescore(path: str, out: str | None = None, meteor: bool = True) -> dict:
+  """Computes the COCO metrics of a `--no-coco` evaluation JSON (no model, no JAX).
+
+  Args:
+    path: a JSON written by `evaluate(..., coco=False)` (a complete one is rescored too).
+    out: where to write the completed JSON (default: next to `path`, without its
+      "-nococo" suffix, e.g. eval-test-beam3.json; `<name>-rescored.json` otherwise).
+    meteor: False leaves METEOR null.
+
+  Returns:
+    The document without its rows, as `evaluate` returns it.
+  """
+  from jaxplore.eval import caption_metrics
+
+  try:
+    with open(path) as f:
+      doc = json.load(f)
+  except FileNotFoundError as err:
+    raise ValueError(f"--rescore {path}: no such file") from err
+  except (json.JSONDecodeError, UnicodeDecodeError) as err:
+    raise ValueError(f"--rescore {path}: not JSON ({err})") from err
+  check_document(doc, path)
+  caption_metrics.require_java()
+  if out is None:
+    stem, ext = os.path.splitext(os.path.abspath(path))
+    stem = stem[:-len(NOCOCO_SUFFIX)] if stem.endswith(NOCOCO_SUFFIX) else stem + "-rescored"
+    out = stem + (ext or ".json")
+  out = os.path.abspath(out)
+  doc = score_document(doc, meteor)
+  doc["coco"] = {"computed": True, "rescored_from": os.path.abspath(path)}
+  return _write(dict(doc, out=out), out)
+
+
+def _write(doc: dict, out: str) -> dict:
+  """Writes the document (rows included) to `out`; returns it without its rows."""
   os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
   with open(out, "w") as f:
-    json.dump(dict(result, captions=rows), f, indent=1)
-  return result
+    json.dump(doc, f, indent=1)
+  return {k: v for k, v in doc.items() if k != "captions"}
 
 
 def format_table(result: dict) -> str:
   """A two-column text table of the metrics (x100 like the paper, CLIP-S as is)."""
-  lines = [f"captioner step {result['step']}, {result['split']} ({result['images']} views), "
-           f"beam {result['beam']}", f"{'metric':<10} {'value':>8}"]
+  g = result.get
+  lines = [f"captioner step {g('step', '?')}, {g('split', '?')} ({g('images', '?')} views), "
+           f"beam {g('beam', '?')}", f"{'metric':<10} {'value':>8}"]
   for k in METRICS:
     v = result["metrics"].get(k)
     if v is None:
       lines.append(f"{k:<10} {'n/a':>8}")
     else:
       lines.append(f"{k:<10} {v if k == 'CLIP-S' else 100 * v:>8.2f}")
-  lines.append(f"SPICE n/a: {result['SPICE_reason']}")
+  lines.append(f"SPICE n/a: {g('SPICE_reason', '')}")
+  coco = g("coco") or {}
+  if coco.get("computed") is False:
+    lines.append(f"COCO metrics n/a: {coco['reason']}; {coco['how']}")
+  if coco.get("rescored_from"):
+    lines.append(f"rescored from: {coco['rescored_from']}")
   lines.append(f"written: {result['out']}")
   return "\n".join(lines)
 
 
 def cli(a) -> None:
-  """`jaxplore evaluate captioner`: prints the table and writes the JSON."""
+  """`jaxplore evaluate captioner`: prints the table and writes the JSON.
+
+  Either --checkpoint (decode, CLIP-S, and the COCO metrics unless --no-coco) or --rescore
+  FILE (the COCO metrics of a --no-coco JSON).
+  """
   from jaxplore.eval.caption_metrics import JavaNotFoundError
+  rescore_path = getattr(a, "rescore", None)
+  no_coco = getattr(a, "no_coco", False)
   try:
-    result = evaluate(a.checkpoint, split=a.split, beam=a.beam, out=a.out, data_dir=a.data,
-                      max_images=a.max_images)
+    if rescore_path:
+      if a.checkpoint or no_coco:
+        raise ValueError("--rescore FILE scores a --no-coco JSON on its own: give neither "
+                         "--checkpoint nor --no-coco with it")
+      result = rescore(rescore_path, out=a.out)
+    elif not a.checkpoint:
+      raise ValueError("give --checkpoint DIR (decode and score a split) or --rescore FILE "
+                       "(score a --no-coco JSON)")
+    else:
+      result = evaluate(a.checkpoint, split=a.split, beam=a.beam, out=a.out, data_dir=a.data,
+                        max_images=a.max_images, coco=not no_coco)
   except JavaNotFoundError as err:  # bad environment, reported like bad input (exit 2)
-    raise ValueError(str(err)) from err
+    raise ValueError(f"{err} Or decode with --no-coco here and run --rescore FILE where "
+                     "Java is.") from err
   print(format_table(result))

@@ -102,3 +102,22 @@ def test_sampling_shapes(setup):
   assert toks.shape == (12, MAX_LEN) and lp.shape == (12,)
   seq_lp, _ = train.sequence_logprobs(model, feats, toks, mask, boxes, 4)
   np.testing.assert_allclose(seq_lp.sum(-1), lp, rtol=1e-4, atol=1e-4)
+
+
+def test_bfloat16_compute_keeps_float32_params_and_logits():
+  cfg32 = cap.tiny_test_config()
+  cfg16 = cap.tiny_test_config(dtype="bfloat16")
+  m32, m16 = cap.make_captioner(cfg32, seed=1), cap.make_captioner(cfg16, seed=1)
+  _, p16 = nnx.split(m16)
+  assert {x.dtype for x in jax.tree.leaves(p16)} == {jnp.dtype(jnp.float32)}
+  feats = jax.random.normal(jax.random.key(0), (2, 5, cfg32.feature_dim))
+  tokens = jnp.array([[1, 5, 6, 7], [1, 8, 9, 3]], jnp.int32)
+  l32, l16 = m32(feats, tokens), m16(feats, tokens)        # same seed: same weights
+  assert l16.dtype == jnp.float32
+  memory, mask = m16.encode(feats)
+  assert memory.dtype == jnp.bfloat16                      # the layers ran in bf16
+  ok = l32 > -1e8                                          # [PAD]/[BOS] are banned in both
+  np.testing.assert_allclose(l16[ok], l32[ok], atol=0.1)
+  g, p = nnx.split(m16)
+  toks, _ = decode.greedy_decode(g, p, feats, max_len=MAX_LEN)
+  assert toks.shape == (2, MAX_LEN)

@@ -153,6 +153,76 @@ def test_evaluate_captioner_cli_reports_every_metric(views, cap_run, capsys):
   assert 0.0 <= m["CLIP-S"] <= 2.5 and result["images"] == 8 and len(result["captions"]) == 8
 
 
+def test_evaluate_no_coco_then_rescore_equals_a_direct_evaluation(views, cap_run, tmp_path,
+                                                                 monkeypatch, capsys):
+  import subprocess
+  import sys
+  from jaxplore import cli
+  from jaxplore.eval import evaluate_captioner as ev
+  workdir, _ = cap_run
+  args = dict(split="val", beam=2, data_dir=views["val"], max_images=8)
+  direct = ev.evaluate(workdir, out=str(tmp_path / "direct.json"), **args)
+  part_path = str(tmp_path / "eval-val-beam2-nococo.json")
+  with monkeypatch.context() as m:  # no Java on PATH: --no-coco must not need it
+    m.setenv("PATH", str(tmp_path / "no-java"))
+    rc = cli.main(["evaluate", "captioner", "--checkpoint", workdir, "--split", "val",
+                   "--data", views["val"], "--beam", "2", "--max-images", "8", "--no-coco",
+                   "--out", part_path])
+  assert rc == 0 and "--rescore" in capsys.readouterr().out
+  with open(part_path) as f:
+    part = json.load(f)
+  assert part["coco"]["computed"] is False and part_path in part["coco"]["how"]
+  assert all(part["metrics"][k] is None for k in ev.COCO_METRICS)
+  assert part["metrics"]["CLIP-S"] == direct["metrics"]["CLIP-S"]
+  assert len(part["captions"]) == 8 and all(r["CIDEr-D"] is None for r in part["captions"])
+  # The rescore needs neither the model nor JAX: run it in a fresh interpreter and check.
+  code = ("import sys; from jaxplore import cli; rc = cli.main(sys.argv[1:]); "
+          "assert 'jax' not in sys.modules, 'rescore imported jax'; sys.exit(rc)")
+  done = subprocess.run([sys.executable, "-c", code, "evaluate", "captioner", "--rescore",
+                         part_path], capture_output=True, text=True)
+  assert done.returncode == 0, done.stderr
+  with open(tmp_path / "eval-val-beam2.json") as f:  # next to it, without "-nococo"
+    rescored = json.load(f)
+  with open(tmp_path / "direct.json") as f:
+    full = json.load(f)
+  assert rescored["metrics"] == full["metrics"]
+  for k in ev.COCO_METRICS:
+    assert isinstance(rescored["metrics"][k], float), k
+  assert rescored["captions"] == full["captions"]
+  assert rescored["coco"] == {"computed": True, "rescored_from": part_path}
+  for k in ("step", "split", "beam", "images", "data", "SPICE_reason"):
+    assert rescored[k] == full[k], k
+
+
+def test_rescore_refuses_files_that_are_not_an_evaluation(tmp_path, capsys):
+  from jaxplore import cli
+  row = {"image_id": 1, "caption": "a sofa", "references": ["a red sofa"], "CLIP-S": 1.0}
+  cases = {
+      "missing.json": None,
+      "text.json": "not json {",
+      "list.json": [row],
+      "norows.json": {"metrics": {"CLIP-S": 1.0}},
+      "noclip.json": {"metrics": {}, "captions": [row]},
+      "badrow.json": {"metrics": {"CLIP-S": 1.0}, "captions": [dict(row, references=[])]},
+      "twice.json": {"metrics": {"CLIP-S": 1.0}, "captions": [row, row]},
+  }
+  expect = {"missing.json": "no such file", "text.json": "not JSON",
+            "list.json": "top level is a list", "norows.json": "no 'captions'",
+            "noclip.json": "CLIP-S", "badrow.json": "references",
+            "twice.json": "appears twice"}
+  for name, content in cases.items():
+    path = tmp_path / name
+    if content is not None:
+      path.write_text(content if isinstance(content, str) else json.dumps(content))
+    rc = cli.main(["evaluate", "captioner", "--rescore", str(path)])
+    err = capsys.readouterr().err
+    assert rc == 2 and expect[name] in err, (name, err)
+  rc = cli.main(["evaluate", "captioner", "--split", "val"])
+  assert rc == 2 and "--checkpoint DIR" in capsys.readouterr().err
+  rc = cli.main(["evaluate", "captioner", "--rescore", "x.json", "--no-coco"])
+  assert rc == 2 and "neither" in capsys.readouterr().err
+
+
 def test_captioner_wrong_shape_checkpoint_fails_clearly(views, clip_run, cap_run):
   with pytest.raises(ckpt_lib.CheckpointMismatchError,
                      match=r"(?s)params/.*checkpoint shape.*model shape"):

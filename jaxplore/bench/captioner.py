@@ -1,0 +1,231 @@
+"""`jaxplore bench captioner`: tokens/s, captions/s and MFU of the captioner.
+
+Modes (each row one batch size B):
+  train   `caption.train.xe_train_step` (forward + backward + LAMB under the Noam schedule,
+          donated), B captions of `max_len` target tokens per step;
+  greedy  `caption.decode.greedy_decode` with the KV cache, B captions per call;
+  beam    `caption.decode.beam_search` (`--beam` K beams), B captions per call.
+The model is the `--size` preset (`caption.captioner.SIZES`; `--d-model/--heads/--layers`
+override it, for tests) on random grid features [B, N, F] (default 7 x 7 = 49 tokens of 768,
+a ViT-B/32 CLIP at 224 px); randomly initialised weights, since speed does not depend on the
+values. Compilation (`jit.lower(...).compile()`) is timed apart, one warm-up call follows,
+then `--steps` timed calls end in `block_until_ready`.
+
+Every caption is decoded to the full `max_len` tokens: the config's [EOS] id is set outside
+the vocabulary, so no sequence ever ends and the while-loop always runs `max_len` steps (the
+worst case; a trained model stops when all B captions of a batch have ended). Training
+captions have no [PAD] either, so a step has B * max_len target tokens.
+
+FLOPs are XLA's count of the lowered program (`common.xla_flops`: the GPU-compiled module
+hides matmuls in cuBLAS calls). Train: the step. Decoding: cost analysis counts a while-loop
+body once, so a call's FLOPs are those of the prefill (encoder + cross-attention K/V) plus
+`max_len` times those of one `extend`
+step at B (greedy) or B * K (beam) rows (top-k and the cache gather of beam search are not
+counted). MFU = achieved FLOP/s / the device's dense bf16 peak (`common.PEAK_BF16`); null on
+a device not in the table (CPU included), with the reason in `mfu_note`.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+
+import jax
+import jax.numpy as jnp
+from flax import nnx
+
+from jaxplore.bench import common
+from jaxplore.caption import captioner as cap_lib
+from jaxplore.caption import decode as decode_lib
+from jaxplore.caption import train as ctrain
+
+MODES = ("train", "greedy", "beam")
+
+
+def make_model(size: str, vocab: int, feature_dim: int, max_len: int, dtype: str,
+               d_model: int = 0, heads: int = 0, layers: int = 0):
+  """(graphdef, params, cfg) of a randomly initialised preset captioner.
+
+  Args:
+    size: 'tiny' | 'small' | 'base' (`cap_lib.SIZES`).
+    vocab: V, output vocabulary. feature_dim: F. max_len: positional table = decode length.
+    dtype: compute dtype ('float32' | 'bfloat16'); parameters are float32.
+    d_model, heads, layers: non-zero values override the preset (decoder layers; the
+      encoder keeps its 3 layers).
+  """
+  if size not in cap_lib.SIZES:
+    raise ValueError(f"--size {size!r}: choose one of {', '.join(cap_lib.SIZES)}")
+  cfg = cap_lib.captioner_config(size, vocab, feature_dim, max_len=max_len, dtype=dtype,
+                                 eos_id=vocab)  # an [EOS] never emitted: full-length decodes
+  over = {k: v for k, v in (("d_model", d_model), ("num_heads", heads),
+                            ("dec_layers", layers)) if v}
+  cfg = dataclasses.replace(cfg, **over)
+  if cfg.d_model % cfg.num_heads:
+    raise ValueError(f"d_model {cfg.d_model} is not divisible by {cfg.num_heads} heads")
+  graphdef, params = nnx.split(cap_lib.make_captioner(cfg))
+  return graphdef, params, cfg
+
+
+def _inputs(cfg: cap_lib.CaptionerConfig, batch: int, tokens: int, key):
+  """Random features float32 [B, N, F] and captions int32 [B, max_len + 1] ([BOS] w..)."""
+  kf, kt = jax.random.split(key)
+  feats = jax.random.normal(kf, (batch, tokens, cfg.feature_dim), jnp.float32)
+  words = jax.random.randint(kt, (batch, cfg.max_len), 3, cfg.vocab_size, jnp.int32)
+  caps = jnp.concatenate([jnp.full((batch, 1), cfg.bos_id, jnp.int32), words], axis=1)
+  return feats, caps
+
+
+def _compile(jitted, *args, **static):
+  """(compiled, compile seconds, XLA FLOPs of the lowered program)."""
+  t0 = time.perf_counter()
+  lowered = jitted.lower(*args, **static)
+  compiled = lowered.compile()
+  return compiled, time.perf_counter() - t0, common.xla_flops(lowered)
+
+
+def measure_train(graphdef, params, cfg, batch: int, steps: int, tokens: int) -> dict:
+  """One row: the jitted XE step at B captions (params are copied: the step donates)."""
+  tx = ctrain.make_xe_optimizer(ctrain.XEConfig(), cfg.d_model)
+  params = jax.tree.map(jnp.copy, params)
+  opt_state = tx.init(params)
+  feats, caps = _inputs(cfg, batch, tokens, jax.random.key(1))
+  b = ctrain.CaptionBatch(feats, caps)
+  compiled, compile_s, flops = _compile(ctrain.xe_train_step, graphdef, tx, params,
+                                       opt_state, b)
+  params, opt_state, m = compiled(params, opt_state, b)  # warm-up; donated state threads on
+  jax.block_until_ready(m)
+  t = time.perf_counter()
+  for _ in range(steps):
+    params, opt_state, m = compiled(params, opt_state, b)
+  jax.block_until_ready((params, opt_state, m))
+  sec = (time.perf_counter() - t) / steps
+  if not math.isfinite(float(m["loss"])):
+    raise FloatingPointError(f"train step at batch {batch}: non-finite loss {m['loss']}")
+  if int(m["tokens"]) != batch * cfg.max_len:
+    raise AssertionError(f"{int(m['tokens'])} target tokens, expected {batch * cfg.max_len}")
+  return _row("train", cfg, batch, 1, steps, tokens, sec, compile_s, flops)
+
+
+def _decode_flops(graphdef, params, cfg, feats, rows_per_image: int) -> float | None:
+  """prefill + max_len x one extend step (XLA counts), for one decode call."""
+  def prefill(p, f):
+    model = nnx.merge(graphdef, p)
+    memory, mask = model.encode(f)
+    memory = jnp.repeat(memory, rows_per_image, axis=0)
+    mask = jnp.repeat(mask, rows_per_image, axis=0)
+    return model.prefill(memory, mask, cfg.max_len)
+
+  def extend(p, token, t, cache):
+    return nnx.merge(graphdef, p).extend(token, t, cache)
+
+  f_pre = common.xla_flops(jax.jit(prefill).lower(params, feats))
+  cache = jax.eval_shape(prefill, params, feats)
+  token = jax.ShapeDtypeStruct((feats.shape[0] * rows_per_image,), jnp.int32)
+  f_ext = common.xla_flops(jax.jit(extend).lower(params, token,
+                                                 jax.ShapeDtypeStruct((), jnp.int32), cache))
+  if f_pre is None or f_ext is None:
+    return None
+  return f_pre + cfg.max_len * f_ext
+
+
+def measure_decode(mode: str, graphdef, params, cfg, batch: int, steps: int, tokens: int,
+                   beam: int) -> dict:
+  """One row: captions/s of greedy decoding or beam search at B images per call."""
+  feats, _ = _inputs(cfg, batch, tokens, jax.random.key(2))
+  if mode == "greedy":
+    compiled, compile_s, _ = _compile(decode_lib.greedy_decode, graphdef, params, feats,
+                                      max_len=cfg.max_len)
+    k = 1
+  else:
+    compiled, compile_s, _ = _compile(decode_lib.beam_search, graphdef, params, feats,
+                                      max_len=cfg.max_len, beam_size=beam)
+    k = beam
+  flops = _decode_flops(graphdef, params, cfg, feats, k)
+  out = compiled(params, feats)  # warm-up
+  jax.block_until_ready(out)
+  t = time.perf_counter()
+  for _ in range(steps):
+    out = compiled(params, feats)
+  jax.block_until_ready(out)
+  sec = (time.perf_counter() - t) / steps
+  if int((out[0] != cfg.pad_id).sum(-1).min()) != cfg.max_len:
+    raise AssertionError("a caption ended before max_len: the timing is not the full decode")
+  return _row(mode, cfg, batch, k, steps, tokens, sec, compile_s, flops)
+
+
+def _row(mode, cfg, batch, beam, steps, tokens, sec_per_step, compile_s, flops) -> dict:
+  device = jax.devices()[0].device_kind
+  achieved = flops / sec_per_step if flops is not None else None
+  peak, mfu, note = common.mfu(achieved, device, cfg.dtype)
+  return dict(impl="jax", mode=mode, size=_size_name(cfg), d_model=cfg.d_model,
+              heads=cfg.num_heads, dec_layers=cfg.dec_layers, enc_layers=cfg.enc_layers,
+              vocab=cfg.vocab_size, feature_tokens=tokens, feature_dim=cfg.feature_dim,
+              max_len=cfg.max_len, beam=beam, batch=batch, steps=steps, dtype=cfg.dtype,
+              captions_per_s=batch / sec_per_step,
+              tokens_per_s=batch * cfg.max_len / sec_per_step,
+              step_ms=1e3 * sec_per_step, compile_s=compile_s, flops_per_step=flops,
+              achieved_flops_per_s=achieved, peak_flops_per_s=peak, mfu=mfu, mfu_note=note,
+              device=device)
+
+
+def _size_name(cfg) -> str:
+  """The preset's name, or 'custom' where --d-model/--heads/--layers changed it."""
+  for name, (layers, d, h) in cap_lib.SIZES.items():
+    if (cfg.dec_layers, cfg.d_model, cfg.num_heads) == (layers, d, h):
+      return name
+  return "custom"
+
+
+def _fmt(x, spec):
+  return "null" if x is None else format(x, spec)
+
+
+def main(a) -> list[dict]:
+  batches = [int(b) for b in str(a.batch).split(",") if b.strip()]
+  if not batches or min(batches) < 1:
+    raise ValueError(f"--batch={a.batch!r} must list positive batch sizes, e.g. 1,64,1024")
+  if a.steps < 1:
+    raise ValueError(f"--steps={a.steps} must be >= 1")
+  if a.beam < 2:
+    raise ValueError(f"--beam={a.beam} must be >= 2 (mode greedy is beam 1)")
+  if a.tokens < 1 or a.feature_dim < 1 or a.max_len < 1 or a.vocab < 4:
+    raise ValueError("--tokens, --feature-dim, --max-len must be >= 1 and --vocab >= 4")
+  modes = [m for m in str(a.modes).split(",") if m]
+  bad = [m for m in modes if m not in MODES]
+  if bad:
+    raise ValueError(f"--modes: unknown {bad}; choose from {','.join(MODES)}")
+  graphdef, params, cfg = make_model(a.size, a.vocab, a.feature_dim, a.max_len, a.dtype,
+                                     a.d_model, a.heads, a.layers)
+  n_params = sum(x.size for x in jax.tree.leaves(params))
+  print(f"captioner {_size_name(cfg)}: d {cfg.d_model}, {cfg.num_heads} heads, "
+        f"{cfg.enc_layers}+{cfg.dec_layers} layers, {n_params / 1e6:.1f} M parameters, "
+        f"{cfg.dtype}; features {a.tokens} x {cfg.feature_dim}; {cfg.max_len} tokens",
+        flush=True)
+  print(f"{'mode':>6} {'B':>5} {'captions/s':>11} {'tokens/s':>11} {'ms/step':>9} "
+        f"{'compile s':>9} {'GFLOP/step':>10} {'TFLOP/s':>8} {'MFU':>7}", flush=True)
+  rows = []
+  for mode in modes:
+    for b in batches:
+      try:
+        if mode == "train":
+          r = measure_train(graphdef, params, cfg, b, a.steps, a.tokens)
+        else:
+          r = measure_decode(mode, graphdef, params, cfg, b, a.steps, a.tokens, a.beam)
+      except Exception as err:  # e.g. out of device memory at a large batch: report, go on
+        print(f"{mode} batch {b}: failed: {type(err).__name__}: {str(err)[:300]}", flush=True)
+        continue
+      r["params"] = n_params
+      rows.append(r)
+      gf = None if r["flops_per_step"] is None else r["flops_per_step"] / 1e9
+      tf = None if r["achieved_flops_per_s"] is None else r["achieved_flops_per_s"] / 1e12
+      print(f"{mode:>6} {b:>5} {r['captions_per_s']:>11,.1f} {r['tokens_per_s']:>11,.0f} "
+            f"{r['step_ms']:>9.2f} {r['compile_s']:>9.1f} {_fmt(gf, '10.3f')} "
+            f"{_fmt(tf, '8.3f')} {_fmt(r['mfu'], '7.2%')}", flush=True)
+  if rows and rows[0]["mfu_note"]:
+    print(f"note: {rows[0]['mfu_note']}")
+  keys = ("batch", "steps", "modes", "size", "dtype", "beam", "tokens", "feature_dim",
+          "max_len", "vocab", "d_model", "heads", "layers")
+  command = "jaxplore bench captioner " + " ".join(
+      f"--{k.replace('_', '-')}={getattr(a, k)}" for k in keys
+      if hasattr(a, k) and not (k in ("d_model", "heads", "layers") and not getattr(a, k)))
+  return common.finish(rows, command, a.csv, a.json)
