@@ -135,10 +135,15 @@ def test_captioner_xe_lowers_the_loss_then_scst_runs(cap_run):
   ck.close()
 
 
-def test_evaluate_captioner_cli_reports_every_metric(views, cap_run, capsys):
+def test_evaluate_reports_every_metric_and_no_coco_then_rescore_equals_it(
+    views, cap_run, tmp_path, monkeypatch, capsys):
+  # One direct evaluation serves both checks (each costs a decode and a METEOR JVM).
+  import subprocess
+  import sys
   from jaxplore import cli
+  from jaxplore.eval import evaluate_captioner as ev
   workdir, _ = cap_run
-  out = os.path.join(workdir, "eval.json")
+  out = str(tmp_path / "direct.json")
   rc = cli.main(["evaluate", "captioner", "--checkpoint", workdir, "--split", "val",
                  "--data", views["val"], "--beam", "2", "--max-images", "8", "--out", out])
   assert rc == 0
@@ -151,17 +156,7 @@ def test_evaluate_captioner_cli_reports_every_metric(views, cap_run, capsys):
     assert isinstance(m[k], float) and np.isfinite(m[k]), k
   assert m["SPICE"] is None and "CoreNLP" in result["SPICE_reason"]
   assert 0.0 <= m["CLIP-S"] <= 2.5 and result["images"] == 8 and len(result["captions"]) == 8
-
-
-def test_evaluate_no_coco_then_rescore_equals_a_direct_evaluation(views, cap_run, tmp_path,
-                                                                 monkeypatch, capsys):
-  import subprocess
-  import sys
-  from jaxplore import cli
-  from jaxplore.eval import evaluate_captioner as ev
-  workdir, _ = cap_run
-  args = dict(split="val", beam=2, data_dir=views["val"], max_images=8)
-  direct = ev.evaluate(workdir, out=str(tmp_path / "direct.json"), **args)
+  direct = result
   part_path = str(tmp_path / "eval-val-beam2-nococo.json")
   with monkeypatch.context() as m:  # no Java on PATH: --no-coco must not need it
     m.setenv("PATH", str(tmp_path / "no-java"))
