@@ -62,7 +62,18 @@ def load_mapping(choice: str | None, camera) -> tuple[navigator_maps.NavMapConfi
   """Resolves --mapper-checkpoint to (pipeline config, {'params', 'map_fn', 'pose_fn', 'name'}).
 
   Without weights, params / map_fn / pose_fn are None (geometric mapper, raw odometry).
+  'scan-match': the geometric mapper with the parameter-free scan-matching pose estimator
+  (`pose.scan_match_delta`, default `ScanMatchConfig`, against the global map).
   """
+  if choice == "scan-match":
+    from jaxplore.mapping import pose as pose_lib
+    cfg = navigator_maps.NavMapConfig(camera=camera, pose_reference="global")
+    sm_cfg = pose_lib.ScanMatchConfig()
+    pose_fn = lambda _, ref, local, delta: pose_lib.scan_match_delta(ref, local, delta, sm_cfg,
+                                                                     cfg.local)
+    # No parameters: {'pose': None} only switches the pose estimator on in map_step.
+    return cfg, dict(params={"pose": None}, map_fn=None, pose_fn=pose_fn,
+                     name="geometric projection + scan matching")
   if choice in (None, "", "none"):
     path = None
   elif choice == "auto":

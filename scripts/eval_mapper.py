@@ -3,6 +3,7 @@
   python scripts/eval_mapper.py --checkpoint weights/mapper-cpu-small --family small --episodes 4 \
       --steps 1000 --csv benchmarks/results/mapper_eval.csv
   python scripts/eval_mapper.py --checkpoint none --family large --episodes 2
+  python scripts/eval_mapper.py --checkpoint none --pose-reference previous
 
 Episodes: the scripted explorer on validation apartments 0..N-1 of the family, `--steps`
 steps each, noise on (`EnvConfig` defaults, `--noise` scales it), one robot per apartment,
@@ -11,8 +12,13 @@ the N episodes batched with `jax.vmap` through exactly the code `jaxplore explor
 vmap and the host loop are new here). Pipelines:
   * "projection": `--mapper-checkpoint none`, the geometric projection of the depth
     registered at the raw-odometry pose (its pose errors ARE the raw odometry's);
+  * "scan-match" (unless --no-scan-match): `--mapper-checkpoint scan-match`, the same
+    projection with the parameter-free scan-matching pose estimator (`pose.scan_match`);
   * "neural" (when --checkpoint is given): the checkpoint's mapper + pose estimator.
-Both pipelines see the same episodes (same keys; the scripted policy reads only the true
+The pose estimators match l_t against `--pose-reference` (`navigator_maps`): the global map
+seen from omega_{t-1} (default) or l_{t-1}; the CSV's pipeline column reads e.g.
+"scan-match/global".
+All pipelines see the same episodes (same keys; the scripted policy reads only the true
 depth, so the trajectories are identical).
 
 Metrics at the end of each episode, in the global-map frame, averaged over episodes
@@ -27,6 +33,7 @@ Prints a table and appends one CSV row per pipeline (device, commit, command).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import sys
 import time
@@ -46,7 +53,7 @@ POSE_KEYS = ("final_m", "final_deg", "mean_m", "mean_deg")
 
 
 def run_pipeline(env: LocoBotEnv, scenes, keys: jax.Array, choice: str, steps: int,
-                 chunk: int) -> dict:
+                 chunk: int, pose_reference: str = "global") -> dict:
   """Rolls out B episodes with one mapping pipeline; returns per-episode metrics.
 
   Args:
@@ -56,12 +63,14 @@ def run_pipeline(env: LocoBotEnv, scenes, keys: jax.Array, choice: str, steps: i
     choice: 'none' (geometric + odometry) or a checkpoint folder (explore's
       --mapper-checkpoint).
     steps, chunk: episode length and the steps per compiled scan.
+    pose_reference: the pose estimator's reference map ('global' or 'previous').
 
   Returns:
     {'name', 'iou' [B], 'acc_m2' [B], 'as_m2' [B], 'pose_<k>' [B], 'odometry_<k>' [B]
      (k in POSE_KEYS), 'wall_s', 'compile_s'}.
   """
   map_cfg, models = explore.load_mapping(choice, env.config.camera)
+  map_cfg = dataclasses.replace(map_cfg, pose_reference=pose_reference)
   params = models["params"]
   b = keys.shape[0]
   t0 = time.time()
@@ -116,6 +125,10 @@ def main(argv=None) -> list[dict]:
   ap.add_argument("--seed", type=int, default=0)
   ap.add_argument("--noise", type=float, default=1.0)
   ap.add_argument("--chunk", type=int, default=50, help="steps per compiled scan")
+  ap.add_argument("--scan-match", action=argparse.BooleanOptionalAction, default=True,
+                  help="also run the parameter-free scan-matching pose estimator")
+  ap.add_argument("--pose-reference", choices=("global", "previous"), default="global",
+                  help="what the pose estimators match l_t against (navigator_maps)")
   ap.add_argument("--csv", default=None, help="append one row per pipeline to this CSV")
   args = ap.parse_args(argv)
   if args.episodes < 1 or args.steps < 1 or args.chunk < 1:
@@ -129,12 +142,16 @@ def main(argv=None) -> list[dict]:
                         generate.generate_batch(args.family, "val", range(args.episodes)))
   keys = jax.random.split(jax.random.PRNGKey(args.seed), args.episodes)
   pipelines = [("projection", "none")]
+  if args.scan_match:
+    pipelines.append(("scan-match", "scan-match"))
   if args.checkpoint not in ("none", ""):
     pipelines.append(("neural", args.checkpoint))
 
   rows = []
   for label, choice in pipelines:
-    r = run_pipeline(env, scenes, keys, choice, args.steps, args.chunk)
+    r = run_pipeline(env, scenes, keys, choice, args.steps, args.chunk, args.pose_reference)
+    if label != "projection":
+      label = f"{label}/{args.pose_reference}"
     rows.append(dict(
         device=f"{jax.devices()[0].platform}:{jax.devices()[0].device_kind}",
         family=args.family, split="val", episodes=args.episodes, steps=args.steps,

@@ -17,13 +17,18 @@ Measured result (val, 1 apartment x 20 steps, local window): mapper IoU 0.564 vs
 per-step gain does NOT carry over: the estimator's small errors are biased, so they add up,
 and the final pose error is WORSE than raw odometry; see weights/mapper-cpu-small/README.md.
 """
+import dataclasses
+
 import ml_collections
+
+from jaxplore.mapping import pose
 
 
 def get_config() -> ml_collections.ConfigDict:
   c = ml_collections.ConfigDict()
   c.seed = 0
   c.total_steps = 2000
+  c.max_seconds = 0.0   # > 0: also stop (validate, save) after this much training wall time
   c.batch_size = 8
   c.log_every = 8
   c.eval_every = 2000
@@ -61,6 +66,16 @@ def get_config() -> ml_collections.ConfigDict:
   c.pose.channels = (32, 64, 128)
   c.pose.hidden = 256
   c.pose.dtype = "float32"
+  # The CNN residual on top of the scan matching (mapping.pose.PoseConfig.learn_residual):
+  # off, since 400 CPU steps of it made 1000-step episodes 3x worse than raw odometry (its
+  # per-step biases add up); only the scan-matching temperature is learned then.
+  c.pose.learn_residual = False
+
+  # Scan-matching cost volume of the pose estimator: mapping.pose.ScanMatchConfig's
+  # defaults (its docstring says what each does); enabled = False is the CNN-only
+  # estimator of the first checkpoints.
+  c.pose.scan_match = ml_collections.ConfigDict(
+      dict(enabled=True, **dataclasses.asdict(pose.ScanMatchConfig())))
 
   c.optim = ml_collections.ConfigDict()
   c.optim.learning_rate = 1e-3

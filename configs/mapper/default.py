@@ -9,13 +9,18 @@ each, compilation a few minutes). Expected result: to be measured — val/mapper
 val/projection_iou (the mapper anticipates unseen cells), val/pose_trans_err_cm below
 val/odometry_trans_err_cm.
 """
+import dataclasses
+
 import ml_collections
+
+from jaxplore.mapping import pose
 
 
 def get_config() -> ml_collections.ConfigDict:
   c = ml_collections.ConfigDict()
   c.seed = 0
   c.total_steps = 40_000
+  c.max_seconds = 0.0   # > 0: also stop (validate, save) after this much training wall time
   c.batch_size = 32
   c.log_every = 160
   c.eval_every = 2_000
@@ -53,6 +58,16 @@ def get_config() -> ml_collections.ConfigDict:
   c.pose.channels = (32, 64, 128, 128)
   c.pose.hidden = 256
   c.pose.dtype = "float32"
+  # The CNN residual on top of the scan matching (mapping.pose.PoseConfig.learn_residual):
+  # off, since 400 CPU steps of it made 1000-step episodes 3x worse than raw odometry (its
+  # per-step biases add up); only the scan-matching temperature is learned then.
+  c.pose.learn_residual = False
+
+  # Scan-matching cost volume of the pose estimator: mapping.pose.ScanMatchConfig's
+  # defaults (its docstring says what each does); enabled = False is the CNN-only
+  # estimator of the first checkpoints.
+  c.pose.scan_match = ml_collections.ConfigDict(
+      dict(enabled=True, **dataclasses.asdict(pose.ScanMatchConfig())))
 
   c.optim = ml_collections.ConfigDict()
   c.optim.learning_rate = 1e-3

@@ -7,13 +7,18 @@ validation). Expected result: the loss goes down over the 8 steps; the metrics a
 meaningful (a 4-channel mapper, 2 apartments, 8 Adam steps). It exercises every part of the
 job: env rollouts with noise, training, validation, checkpoints, resume.
 """
+import dataclasses
+
 import ml_collections
+
+from jaxplore.mapping import pose
 
 
 def get_config() -> ml_collections.ConfigDict:
   c = ml_collections.ConfigDict()
   c.seed = 0
   c.total_steps = 8
+  c.max_seconds = 0.0   # > 0: also stop (validate, save) after this much training wall time
   c.batch_size = 4
   c.log_every = 2
   c.eval_every = 8
@@ -51,6 +56,13 @@ def get_config() -> ml_collections.ConfigDict:
   c.pose.channels = (32, 64)
   c.pose.hidden = 32
   c.pose.dtype = "float32"
+  c.pose.learn_residual = True   # exercise the CNN head too (see cpu_small.py)
+
+  # Scan-matching cost volume of the pose estimator: mapping.pose.ScanMatchConfig's
+  # defaults (its docstring says what each does); enabled = False is the CNN-only
+  # estimator of the first checkpoints.
+  c.pose.scan_match = ml_collections.ConfigDict(
+      dict(enabled=True, **dataclasses.asdict(pose.ScanMatchConfig())))
 
   c.optim = ml_collections.ConfigDict()
   c.optim.learning_rate = 1e-3

@@ -6,7 +6,8 @@ Modules (all functions are written for ONE agent; batch them with `jax.vmap`):
   registration  local map -> global map (warp + moving-average fusion in a window),
                 ground-truth local maps and ground-truth global maps from the scene grid.
   mapper        Flax NNX mapper: RGB + depth -> L x L x 2 occupancy-anticipation logits.
-  pose          Flax NNX pose estimator: corrected odometry from two local maps.
+  pose          Flax NNX pose estimator: corrected odometry from a reference map and l_t
+                (scan-matching cost volume + soft-argmax, learned residual on top).
   metrics       IoU, Acc (m²), AS (m², %) of a global map against the ground truth.
   train         one jitted train step for the mapper and the pose estimator.
 """

@@ -7,7 +7,17 @@ Per step t (the paper's Navigator; conventions of `projection`, `registration`, 
   2. sensor delta Delta'_t = geometry.relative(omega'_{t-1}, omega'_t) from two odometry
      readings (any fixed frame: the world frame of `sim.env.State.odometry` is fine, since a
      relative pose does not depend on the frame); the pose estimator corrects it when weights
-     are given (`pose_fn(params['pose'], l_{t-1}, l_t, Delta'_t)`), else Delta_t = Delta'_t;
+     are given (`pose_fn(params['pose'], reference, l_t, Delta'_t)`), else Delta_t = Delta'_t.
+     The reference, in the frame at t-1, is `pose_reference`:
+       "previous": l_{t-1} itself (the paper): frame-to-frame matching, whose errors chain;
+       "global":   the global map seen from omega_{t-1} (`registration.global_to_local`),
+                   i.e. l_{t-1} fused with every earlier view: scan-to-map matching, which
+                   re-localises against what was mapped. Measured with the projection and
+                   the parameter-free scan matcher, 12 small/val episodes of 1000 steps:
+                   final error 0.20 m / 3.2 deg vs raw odometry's 0.88 m / 10.1 deg, while
+                   "previous" makes the heading worse than odometry: frame-to-frame
+                   matching of binary 5 cm maps has per-step biases of a few hundredths of
+                   a cell / degree, which add up over 1000 steps;
   3. Eq. 1: omega_t = compose(omega_{t-1}, Delta_t), omega_0 = (0, 0, 0), the map centre;
   4. l_t is registered into the global map [M, M, 2] (uint8 by default) at omega_t.
 The first call after `init_map_state` (step 0) registers l_0 at omega_0 without moving: there
@@ -20,7 +30,7 @@ functions are static (close over them); only arrays cross jit / vmap / scan.
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Callable
+from typing import Any, Callable, Literal
 
 import jax
 import jax.numpy as jnp
@@ -28,23 +38,30 @@ from flax import struct
 
 from jaxplore.mapping import geometry
 from jaxplore.mapping.projection import CameraConfig, LocalMapConfig, project_depth
-from jaxplore.mapping.registration import GlobalMapConfig, init_global_map, register_local_map
+from jaxplore.mapping.registration import (GlobalMapConfig, global_to_local, init_global_map,
+                                           register_local_map)
 
 # map_fn(mapper_params, rgb [H,W,3] uint8, depth [H,W] m) -> [L, L, 2] probabilities;
 # pose_fn(pose_params, prev_local, local, sensor_delta [3]) -> corrected delta [3]
 # (`mapping.train.make_apply`, `train.checkpoint.load_mapping_models`).
 MapFn = Callable[[Any, jax.Array, jax.Array], jax.Array]
 PoseFn = Callable[[Any, jax.Array, jax.Array, jax.Array], jax.Array]
+PoseReference = Literal["previous", "global"]
 
 
 @dataclasses.dataclass(frozen=True)
 class NavMapConfig:
-  """Geometry of the pipeline: camera, local map and global map (same cell size)."""
+  """Geometry of the pipeline (camera, local and global map, same cell size) and the pose
+  estimator's reference map (module docstring, step 2)."""
   camera: CameraConfig = CameraConfig()
   local: LocalMapConfig = LocalMapConfig()
   global_: GlobalMapConfig = GlobalMapConfig()
+  pose_reference: PoseReference = "global"
 
   def __post_init__(self):
+    if self.pose_reference not in ("previous", "global"):
+      raise ValueError(f"NavMapConfig.pose_reference must be 'previous' or 'global'; got "
+                       f"{self.pose_reference!r}")
     if abs(self.local.cell_size - self.global_.cell_size) > 1e-9:
       raise ValueError(f"local cell_size {self.local.cell_size} m != global cell_size "
                        f"{self.global_.cell_size} m: registration needs equal cells")
@@ -107,7 +124,11 @@ def map_step(state: MapState, obs: dict, odometry: jax.Array, params: Any = None
   local = local_map(obs, params, cfg=cfg, map_fn=map_fn)
   sensor_delta = geometry.relative(state.prev_odometry, odometry)
   if pose_fn is not None and params is not None:
-    delta = pose_fn(params["pose"], state.prev_local, local, sensor_delta)
+    if cfg.pose_reference == "global":
+      reference = global_to_local(state.global_map, state.pose, cfg.local, cfg.global_)
+    else:
+      reference = state.prev_local
+    delta = pose_fn(params["pose"], reference, local, sensor_delta)
   else:
     delta = sensor_delta
   # Step 0 registers l_0 at omega_0: no previous map, no motion.

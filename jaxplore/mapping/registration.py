@@ -232,6 +232,43 @@ def local_to_global_window(local: jax.Array, pose: jax.Array, local_cfg: LocalMa
   return sample_local_map(local, rel[..., 0], rel[..., 1], local_cfg), start
 
 
+def global_to_local(global_map: jax.Array, pose: jax.Array, local_cfg: LocalMapConfig,
+                    global_cfg: GlobalMapConfig) -> jax.Array:
+  """The global map seen from `pose`: an egocentric [L, L, 2] map (inverse of the warp above).
+
+  Every local cell centre is moved into the map frame with `pose` and the stored map is
+  sampled there bilinearly, reading only the W x W window around the agent (zero outside
+  it and outside the map). It is the pose estimator's reference with pose_reference =
+  "global" (`navigator_maps`): l_{t-1} fused with everything registered before it.
+
+  Args:
+    global_map: [M, M, 2] stored global map (any storage dtype).
+    pose: [3] float32 pose (x m, y m, yaw rad) in the global-map frame.
+    local_cfg, global_cfg: geometries (same cell_size expected).
+
+  Returns:
+    [L, L, 2] float32 probabilities (obstacle, explored).
+  """
+  w = window_size(local_cfg)
+  start = window_start(pose, local_cfg, global_cfg)
+  window = decode_map(jax.lax.dynamic_slice(global_map, (start[0], start[1], 0), (w, w, 2)))
+  fwd, lft = local_cell_centres(local_cfg)
+  xy = pose[:2] + geometry.rotate(jnp.stack([fwd, lft], axis=-1), pose[2])
+  col = _snap(xy[..., 0] / global_cfg.cell_size + global_cfg.centre - start[1])
+  row = _snap(xy[..., 1] / global_cfg.cell_size + global_cfg.centre - start[0])
+  r0, c0 = jnp.floor(row), jnp.floor(col)
+  fr, fc = (row - r0)[..., None], (col - c0)[..., None]
+  padded = jnp.pad(window, ((1, 1), (1, 1), (0, 0)))
+
+  def at(ri, ci):
+    ri = jnp.clip(ri, -1, w).astype(jnp.int32) + 1
+    ci = jnp.clip(ci, -1, w).astype(jnp.int32) + 1
+    return padded[ri, ci]
+
+  return ((1 - fr) * (1 - fc) * at(r0, c0) + (1 - fr) * fc * at(r0, c0 + 1)
+          + fr * (1 - fc) * at(r0 + 1, c0) + fr * fc * at(r0 + 1, c0 + 1))
+
+
 def fuse(stored: jax.Array, new: jax.Array, cfg: GlobalMapConfig) -> jax.Array:
   """OccAnt moving-average fusion (module docstring) of float maps [..., 2] -> [..., 2]."""
   write = new[..., 1:2] > cfg.explored_threshold

@@ -256,7 +256,9 @@ def load_mapping_models(workdir: str, step: int | None = None):
     step = ckpt._resolve(step)
     side = ckpt.read_sidecar(step)
     mcfg = config_from_json(mapper_lib.MapperConfig, side["mapper"])
-    pcfg = config_from_json(pose_lib.PoseConfig, side["pose"])
+    # Checkpoints from before the scan-matching volume (no "scan_match" key, e.g.
+    # weights/mapper-cpu-small) hold the CNN-only estimator: rebuild that one.
+    pcfg = config_from_json(pose_lib.PoseConfig, {"scan_match": None, **side["pose"]})
     m_def, m_params = mapper_lib.init_mapper(jax.random.key(0), mcfg)
     p_def, p_params = pose_lib.init_pose_estimator(jax.random.key(0), pcfg)
     like = {"params": {"mapper": m_params, "pose": p_params}}

@@ -56,8 +56,14 @@ def build_configs(config: ml_collections.ConfigDict) -> dict[str, Any]:
                                  resnet_channels=tuple(c.mapper.resnet_channels),
                                  unet_channels=tuple(c.mapper.unet_channels),
                                  camera=env.camera, local=local, dtype=c.mapper.dtype)
+  sm = c.pose.get("scan_match")
+  scan_match = None
+  if sm is not None and sm.enabled:
+    scan_match = pose_lib.ScanMatchConfig(**{k: v for k, v in sm.items() if k != "enabled"})
   pcfg = pose_lib.PoseConfig(width=c.pose.width, channels=tuple(c.pose.channels),
-                             hidden=c.pose.hidden, local=local, dtype=c.pose.dtype)
+                             hidden=c.pose.hidden, local=local, dtype=c.pose.dtype,
+                             scan_match=scan_match,
+                             learn_residual=c.pose.get("learn_residual", True))
   tcfg = train_lib.TrainConfig(
       learning_rate=c.optim.learning_rate, pose_weight=c.optim.pose_weight,
       pose_grad_to_mapper=c.optim.pose_grad_to_mapper,
@@ -215,6 +221,7 @@ def train(config: ml_collections.ConfigDict, workdir: str, progress: bool = True
     carry = data.reset(jax.random.fold_in(k_data, start),
                        state.params["mapper"] if mapper_mode else None)
     step, last, last_val = start, {}, {}
+    max_seconds = float(config.get("max_seconds", 0.0))
     t0 = time.time()
     bar = tqdm(total=config.total_steps, initial=start, desc="train mapper", unit="step",
                disable=not progress)
@@ -242,11 +249,17 @@ def train(config: ml_collections.ConfigDict, workdir: str, progress: bool = True
       if step % config.log_every == 0:
         last["train/steps_per_s"] = (step - start) / max(time.time() - t0, 1e-9)
         writer.write(step, last)
-      if step % config.eval_every == 0 or step == config.total_steps:
+      # A wall-clock budget (max_seconds > 0) ends the run like total_steps does: validate,
+      # save, return; rerunning with the same workdir resumes from here.
+      out_of_time = 0 < max_seconds < time.time() - t0
+      final = step == config.total_steps or out_of_time
+      if step % config.eval_every == 0 or final:
         last_val = {k: float(v) for k, v in val_metrics(state.params).items()}
         writer.write(step, last_val)
-      if step % config.checkpoint_every == 0 or step == config.total_steps:
+      if step % config.checkpoint_every == 0 or final:
         ckpt.save(step, state, side)
+      if out_of_time:
+        break
     bar.close()
     if ckpt.latest_step() != step:  # e.g. resumed at total_steps: make sure it is on disk
       ckpt.save(step, state, side)

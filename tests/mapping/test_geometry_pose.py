@@ -61,24 +61,88 @@ def test_warp_prev_local_into_new_frame():
   np.testing.assert_array_equal(w, expected)
 
 
-def test_untrained_estimator_returns_sensor_delta_and_composes():
-  cfg = pose.PoseConfig(width=0.125, hidden=16, local=projection.LocalMapConfig(size=11))
+def _apply(cfg):
   graphdef, params = pose.init_pose_estimator(jax.random.key(0), cfg)
+  run = jax.jit(lambda params, prev, cur, sensor: nnx.merge(graphdef, params)(prev, cur,
+                                                                              sensor))
+  return run, params
+
+
+def test_untrained_cnn_only_estimator_returns_sensor_delta_and_composes():
+  cfg = pose.PoseConfig(width=0.125, hidden=16, local=projection.LocalMapConfig(size=11),
+                        scan_match=None)
+  run, params = _apply(cfg)
   key = jax.random.key(1)
   prev = jax.random.uniform(key, (3, 11, 11, 2))
   cur = jax.random.uniform(jax.random.fold_in(key, 1), (3, 11, 11, 2))
   sensor = jnp.array([[0.25, 0.0, 0.0], [0.0, 0.0, 0.17], [0.0, 0.0, -0.17]])
-
-  @jax.jit
-  def run(params, prev, cur, sensor):
-    return nnx.merge(graphdef, params)(prev, cur, sensor)
-
   delta = run(params, prev, cur, sensor)
   np.testing.assert_allclose(delta, sensor, atol=1e-7)
   single = run(params, prev[0], cur[0], sensor[0])
   assert single.shape == (3,)
   poses = pose.integrate(delta)
   np.testing.assert_allclose(poses[-1], [0.25, 0.0, 0.0], atol=1e-6)
+
+
+def test_featureless_pair_returns_sensor_delta():
+  # Nothing to match (no obstacle, or nothing explored in common): the posterior is the
+  # prior, whose mean on the symmetric grid is 0, so the estimate is the sensor delta.
+  local = projection.LocalMapConfig(size=21)
+  sensor = jnp.array([[0.25, 0.01, 0.0], [0.0, 0.0, 0.17], [0.02, -0.01, -0.17]])
+  empty = jnp.zeros((3, 21, 21, 2))
+  explored_free = empty.at[..., 1].set(1.0)
+  walls = empty.at[:, 4:6, :, :].set(1.0)
+  for search in ("joint", "separable"):
+    run, params = _apply(pose.PoseConfig(width=0.125, hidden=16, local=local,
+                                         scan_match=pose.ScanMatchConfig(search=search)))
+    # Nothing at all; all free; walls in l_{t-1} only; walls in l_t only.
+    for prev, cur in ((empty, empty), (explored_free, explored_free), (walls, empty),
+                      (empty, walls)):
+      np.testing.assert_allclose(run(params, prev, cur, sensor), sensor, atol=1e-7,
+                                 err_msg=search)
+
+
+def test_scan_matching_recovers_a_known_residual():
+  # A random-ish obstacle map and the same map seen after the sensor delta plus a residual
+  # of 1.3 cells (at 30 degrees) and 0.7 degrees, off the hypothesis grid: the untrained
+  # estimator (scan matching, zero learned correction) finds the true delta within 0.2
+  # cells and 0.25 degrees; the sensor delta is 1.3 cells / 0.7 degrees off. The grid is
+  # widened to +-1.5 cells and the prior weakened, since the defaults are tuned to the
+  # sensor's 0.2-cell noise.
+  size, cell = 41, 0.05
+  local = projection.LocalMapConfig(size=size)
+  rng = np.random.default_rng(0)
+  obstacle = (rng.random((size, size)) < 0.08).astype(np.float32)
+  prev = jnp.asarray(np.stack([obstacle, np.ones_like(obstacle)], -1))
+  sensor = jnp.array([0.25, 0.0, 0.0])
+  residual = jnp.array([1.3 * cell * math.cos(math.pi / 6), 1.3 * cell * math.sin(math.pi / 6),
+                        math.radians(0.7)])
+  true = sensor + residual
+  cur = registration.warp_local_to_frame(prev, true, local)
+  units = jnp.array([cell, cell, math.radians(1.0)])   # cells, cells, degrees
+  for search in ("joint", "separable"):
+    sm = pose.ScanMatchConfig(search=search, shift_range_cells=1.5, prior_xy_m=0.1,
+                              prior_yaw_deg=5.0)
+    assert sm.num_features == (13 * 169 if search == "joint" else 2 * 13 + 169)
+    run, params = _apply(pose.PoseConfig(width=0.125, hidden=16, local=local, scan_match=sm))
+    err = np.abs(np.asarray((run(params, prev, cur, sensor) - true) / units))
+    assert err[0] < 0.2 and err[1] < 0.2 and err[2] < 0.25, (search, err)
+    # The parameter-free entry point agrees with the untrained module.
+    direct = pose.scan_match_delta(prev, cur, sensor, sm, local)
+    np.testing.assert_allclose(direct, run(params, prev, cur, sensor), atol=1e-6)
+
+
+def test_scan_match_is_differentiable_in_the_temperature():
+  local = projection.LocalMapConfig(size=21)
+  rng = np.random.default_rng(2)
+  obstacle = (rng.random((21, 21)) < 0.1).astype(np.float32)
+  prev = jnp.asarray(np.stack([obstacle, np.ones_like(obstacle)], -1))
+  sensor = jnp.array([0.1, 0.0, 0.05])
+  cur = registration.warp_local_to_frame(prev, sensor + jnp.array([0.01, -0.005, 0.004]),
+                                         local)
+  f = lambda t: pose.scan_match(prev, cur, sensor, pose.ScanMatchConfig(), local, t)[0][2]
+  g = jax.grad(f)(0.5)
+  assert np.isfinite(g) and g != 0.0
 
 
 def test_pose_loss_and_errors():

@@ -99,3 +99,30 @@ def test_vmap_matches_single_agent():
     m1 = single(single(m1, ob, odo0[b]), ob, odo1[b])
     np.testing.assert_allclose(m1.pose, ms.pose[b], atol=1e-5)
     np.testing.assert_array_equal(m1.global_map, ms.global_map[b])
+
+
+def test_pose_estimator_reference_is_the_configured_map():
+  """pose_reference='previous' hands the pose estimator l_{t-1}; 'global' the global map seen
+  from omega_{t-1} (`registration.global_to_local`), which already holds l_{t-1}."""
+  depth = jax.random.uniform(jax.random.key(2), (128, 128), minval=0.5, maxval=4.0)
+  obs = dict(rgb=jnp.zeros((128, 128, 3), jnp.uint8), depth=depth)
+  odo0 = jnp.zeros(3)
+  odo1 = jnp.array([0.25, 0.0, 0.0])
+  # A pose "estimator" that reports the mass of its reference in the forward motion.
+  pose_fn = lambda _, ref, local, delta: delta.at[0].add(1e-6 * jnp.sum(ref))
+  for reference in ("previous", "global"):
+    cfg = nm.NavMapConfig(pose_reference=reference)
+    step = jax.jit(functools.partial(nm.map_step, cfg=cfg, pose_fn=pose_fn))
+    ms0 = step(nm.init_map_state(odo0, cfg), obs, odo0, {"pose": None})
+    # Something mapped earlier, 10 cells behind: in the global map, not in l_{t-1}.
+    c = cfg.global_.centre
+    ms0 = ms0.replace(global_map=ms0.global_map.at[c - 2:c + 3, c - 12:c - 10].set(255))
+    ms1 = step(ms0, obs, odo1, {"pose": None})
+    expected = {"previous": jnp.sum(ms0.prev_local),
+                "global": jnp.sum(reg.global_to_local(ms0.global_map, ms0.pose, cfg.local,
+                                                      cfg.global_))}
+    assert float(expected["global"]) > float(expected["previous"]) + 10
+    np.testing.assert_allclose(ms1.pose[0] - 0.25, 1e-6 * float(expected[reference]),
+                               rtol=1e-3, err_msg=reference)
+  with pytest.raises(ValueError, match="pose_reference"):
+    nm.NavMapConfig(pose_reference="map")

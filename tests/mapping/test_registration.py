@@ -61,6 +61,30 @@ def test_rotation_by_90_degrees_is_exact():
   np.testing.assert_array_equal(m[c - a:c + a + 1, c - a:c + a + 1], local[::-1])
 
 
+def test_global_to_local_inverts_registration():
+  # The pose estimator's "global" reference: the map seen from a pose gives back the local map
+  # registered there, exactly at whole-cell positions and multiples of 90 degrees.
+  lcfg = projection.LocalMapConfig(size=11)
+  gcfg = reg.GlobalMapConfig(size=41, storage="float32")
+  rng = np.random.default_rng(1)
+  local = np.stack([rng.random((11, 11)), np.ones((11, 11))], -1).astype(np.float32)
+  crop = jax.jit(reg.global_to_local, static_argnums=(2, 3))
+  for pose in ([0.0, 0.0, 0.0], [0.15, -0.1, math.pi / 2], [-0.05, 0.2, -math.pi]):
+    m = _register(local, pose, gcfg, lcfg)
+    back = crop(jnp.asarray(m), jnp.asarray(pose, jnp.float32), lcfg, gcfg)
+    np.testing.assert_array_equal(np.asarray(back), local, err_msg=f"pose={pose}")
+  # Off the grid it is a bilinear resampling: same mass up to the border, no shift of it.
+  pose = [0.013, 0.021, 0.3]
+  m = _register(local, pose, gcfg, lcfg)
+  back = np.asarray(crop(jnp.asarray(m), jnp.asarray(pose, jnp.float32), lcfg, gcfg))
+  np.testing.assert_allclose(back[3:8, 3:8, 1], 1.0, atol=1e-6)
+  # uint8 storage decodes to probabilities.
+  g8 = reg.GlobalMapConfig(size=41)
+  m8 = reg.encode_map(jnp.asarray(_register(local, [0.0, 0.0, 0.0], gcfg, lcfg)), "uint8")
+  back = crop(m8, jnp.zeros(3), lcfg, g8)
+  np.testing.assert_allclose(np.asarray(back), local, atol=0.5 / 255 + 1e-6)
+
+
 def test_half_cell_translation_blends_bilinearly():
   local = np.zeros((5, 5, 2), np.float32)
   local[..., 1] = 1.0

@@ -1,0 +1,37 @@
+"""The shipped mapper (weights/mapper/): configs/mapper/default.py at half width, one H100.
+
+    jaxplore train mapper --config configs/mapper/half.py --workdir runs/mapper-half
+    python scripts/ship_mapper.py --workdir runs/mapper-half --out weights/mapper \
+        --command "jaxplore train mapper --config configs/mapper/half.py ..."
+
+Same layout as the paper-size default (ResNet-18 + UNet RGB branch, UNet depth branch,
+fusion, UNet decoder, L = 101 at 5 cm) with every channel count halved: 5.6M parameters
+instead of 22.6M, so the weights ship under 16 MB a file and `jaxplore explore` runs it on
+CPU (about 2.5 GFLOP a frame instead of 10). 64 robots on 64 small train apartments, 16-step
+rollouts = 16 Adam steps of 64 per rollout; a wall-clock budget (max_seconds) ends the run.
+The pose estimator is the scan-matching cost volume with a learned temperature (no CNN
+residual: see configs/mapper/cpu_small.py).
+Measured time and result: weights/mapper/MANIFEST.json and benchmarks/README.md.
+"""
+import importlib.util
+import os
+
+import ml_collections
+
+
+def get_config() -> ml_collections.ConfigDict:
+  spec = importlib.util.spec_from_file_location(
+      "_mapper_default", os.path.join(os.path.dirname(os.path.abspath(__file__)), "default.py"))
+  default = importlib.util.module_from_spec(spec)
+  spec.loader.exec_module(default)
+  c = default.get_config().unlock()
+  c.total_steps = 200_000
+  c.max_seconds = 390.0
+  c.batch_size = 64
+  c.log_every = 160
+  c.eval_every = 4_000
+  c.checkpoint_every = 4_000
+  c.max_to_keep = 2
+  c.data.num_envs = 64
+  c.mapper.width = 0.5
+  return c.lock()
