@@ -20,6 +20,29 @@ from jaxplore.train.checkpoint import Checkpointer
 COLUMNS = ("BLEU-4", "METEOR", "ROUGE-L", "CIDEr-D", "SPICE", "CLIP-S")
 
 
+def read_sidecar(run_dir: str) -> dict:
+  """The run's checkpoint sidecar, or its `sidecar.json` copy (--export-sidecars) where the
+  checkpoints did not travel (a GPU run whose weights stayed on the device)."""
+  path = os.path.join(run_dir, "sidecar.json")
+  if os.path.exists(path):
+    with open(path) as f:
+      return json.load(f)
+  ckpt = Checkpointer(run_dir)
+  try:
+    return ckpt.read_sidecar()
+  finally:
+    ckpt.close()
+
+
+def export_sidecars(root: str) -> None:
+  """Writes <run>/sidecar.json for every run under root that has checkpoints."""
+  for run in sorted(os.listdir(root)):
+    if os.path.isdir(os.path.join(root, run, "checkpoints")):
+      side = read_sidecar(os.path.join(root, run))
+      with open(os.path.join(root, run, "sidecar.json"), "w") as f:
+        json.dump(side, f)
+
+
 def rows(root: str, beam: int) -> list[dict]:
   out = []
   for run in sorted(os.listdir(root)):
@@ -28,9 +51,7 @@ def rows(root: str, beam: int) -> list[dict]:
       continue
     with open(path) as f:
       result = json.load(f)
-    ckpt = Checkpointer(os.path.join(root, run))
-    side = ckpt.read_sidecar()
-    ckpt.close()
+    side = read_sidecar(os.path.join(root, run))
     cap = side["captioner"]
     row = dict(model=run, features=side["features"], dec_layers=cap["dec_layers"],
                enc_layers=cap["enc_layers"], d_model=cap["d_model"], heads=cap["num_heads"],
@@ -49,11 +70,17 @@ def main():
   p.add_argument("--csv", default=None)
   p.add_argument("--command", default="")
   p.add_argument("--commit", default=None, help="the commit trained (default: HEAD now)")
+  p.add_argument("--device", default="cpu (2 cores)", help="where the runs trained")
+  p.add_argument("--export-sidecars", action="store_true",
+                 help="only write <run>/sidecar.json for each run (to carry them off a GPU)")
   a = p.parse_args()
+  if a.export_sidecars:
+    export_sidecars(a.root)
+    return
   table = rows(a.root, a.beam)
   if not table:
     raise SystemExit(f"no eval-test-beam{a.beam}.json under {a.root}/*/")
-  stamp = dict(device="cpu (2 cores)", commit=a.commit or common.commit(), command=a.command,
+  stamp = dict(device=a.device, commit=a.commit or common.commit(), command=a.command,
                date=datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"))
   print("| model | dec layers, d, heads | XE steps | " + " | ".join(COLUMNS) + " |")
   print("|---|---|---|" + "---|" * len(COLUMNS))
