@@ -176,10 +176,6 @@ def _size_name(cfg) -> str:
   return "custom"
 
 
-def _fmt(x, spec):
-  return "null" if x is None else format(x, spec)
-
-
 def main(a) -> list[dict]:
   batches = [int(b) for b in str(a.batch).split(",") if b.strip()]
   if not batches or min(batches) < 1:
@@ -201,28 +197,23 @@ def main(a) -> list[dict]:
         f"{cfg.enc_layers}+{cfg.dec_layers} layers, {n_params / 1e6:.1f} M parameters, "
         f"{cfg.dtype}; features {a.tokens} x {cfg.feature_dim}; {cfg.max_len} tokens",
         flush=True)
-  print(f"{'mode':>6} {'B':>5} {'captions/s':>11} {'tokens/s':>11} {'ms/step':>9} "
-        f"{'compile s':>9} {'GFLOP/step':>10} {'TFLOP/s':>8} {'MFU':>7}", flush=True)
-  rows = []
-  for mode in modes:
-    for b in batches:
-      try:
-        if mode == "train":
-          r = measure_train(graphdef, params, cfg, b, a.steps, a.tokens)
-        else:
-          r = measure_decode(mode, graphdef, params, cfg, b, a.steps, a.tokens, a.beam)
-      except Exception as err:  # e.g. out of device memory at a large batch: report, go on
-        print(f"{mode} batch {b}: failed: {type(err).__name__}: {str(err)[:300]}", flush=True)
-        continue
-      r["params"] = n_params
-      rows.append(r)
-      gf = None if r["flops_per_step"] is None else r["flops_per_step"] / 1e9
-      tf = None if r["achieved_flops_per_s"] is None else r["achieved_flops_per_s"] / 1e12
-      print(f"{mode:>6} {b:>5} {r['captions_per_s']:>11,.1f} {r['tokens_per_s']:>11,.0f} "
-            f"{r['step_ms']:>9.2f} {r['compile_s']:>9.1f} {_fmt(gf, '10.3f')} "
-            f"{_fmt(tf, '8.3f')} {_fmt(r['mfu'], '7.2%')}", flush=True)
-  if rows and rows[0]["mfu_note"]:
-    print(f"note: {rows[0]['mfu_note']}")
+  def measure(mode, b):
+    if mode == "train":
+      r = measure_train(graphdef, params, cfg, b, a.steps, a.tokens)
+    else:
+      r = measure_decode(mode, graphdef, params, cfg, b, a.steps, a.tokens, a.beam)
+    return dict(r, params=n_params)
+
+  def line(r):
+    gf = None if r["flops_per_step"] is None else r["flops_per_step"] / 1e9
+    tf = None if r["achieved_flops_per_s"] is None else r["achieved_flops_per_s"] / 1e12
+    return (f"{r['mode']:>6} {r['batch']:>5} {r['captions_per_s']:>11,.1f} "
+            f"{r['tokens_per_s']:>11,.0f} {r['step_ms']:>9.2f} {r['compile_s']:>9.1f} "
+            f"{common.fmt(gf, '10.3f')} {common.fmt(tf, '8.3f')} {common.fmt(r['mfu'], '7.2%')}")
+
+  rows = common.sweep(modes, batches, measure, line,
+                      f"{'mode':>6} {'B':>5} {'captions/s':>11} {'tokens/s':>11} {'ms/step':>9} "
+                      f"{'compile s':>9} {'GFLOP/step':>10} {'TFLOP/s':>8} {'MFU':>7}")
   keys = ("batch", "steps", "modes", "size", "dtype", "beam", "tokens", "feature_dim",
           "max_len", "vocab", "d_model", "heads", "layers")
   command = "jaxplore bench captioner " + " ".join(

@@ -7,6 +7,7 @@ import datetime
 import json
 import os
 import subprocess
+from typing import Callable
 
 # Peak dense bf16 FLOP/s per device kind (vendor datasheets, without sparsity). Matched by
 # substring of `device.device_kind`, first hit wins (so PCIe before the SXM default).
@@ -25,6 +26,35 @@ def commit() -> str:
                                    stderr=subprocess.DEVNULL).strip()
   except Exception:
     return os.environ.get("JAXPLORE_COMMIT", "unknown")
+
+
+def fmt(x, spec: str) -> str:
+  """format(x, spec), or 'null' where the number could not be measured (never invented)."""
+  return "null" if x is None else format(x, spec)
+
+
+def sweep(modes, batches, measure: Callable[[str, int], dict],
+          line: Callable[[dict], str], header: str) -> list[dict]:
+  """Measures every (mode, batch) point; prints `header`, then `line(row)` per point.
+
+  A point that raises (e.g. out of device memory at a large batch) is reported and skipped,
+  so the rest of the sweep still runs; its row is absent, never estimated. Prints the rows'
+  MFU note (the FLOP-count method) once at the end.
+  """
+  print(header, flush=True)
+  rows = []
+  for mode in modes:
+    for b in batches:
+      try:
+        row = measure(mode, b)
+      except Exception as err:  # report, go on
+        print(f"{mode} batch {b}: failed: {type(err).__name__}: {str(err)[:300]}", flush=True)
+        continue
+      rows.append(row)
+      print(line(row), flush=True)
+  if rows and rows[0].get("mfu_note"):
+    print(f"note: {rows[0]['mfu_note']}")
+  return rows
 
 
 def finish(rows: list[dict], command: str, csv_path: str | None, print_json: bool) -> list[dict]:

@@ -183,10 +183,6 @@ def _row(mode, batch, steps, width, dtype, sec_per_step, compile_s, flops, map_b
               mfu=mfu, mfu_note=note, map_bytes_per_env=map_bytes, device=device)
 
 
-def _fmt(x, spec):
-  return "null" if x is None else format(x, spec)
-
-
 def main(a) -> list[dict]:
   batches = [int(b) for b in str(a.batch).split(",") if b.strip()]
   if not batches or min(batches) < 1:
@@ -204,28 +200,22 @@ def main(a) -> list[dict]:
   models = state = None
   if "neural" in modes or "train" in modes:  # built once (init compiles are not free on CPU)
     models, state = _models(a.width, dtype, jax.random.key(0))
-  rows = []
-  print(f"{'mode':>9} {'B':>5} {'frames/s':>12} {'ms/step':>9} {'compile s':>9} "
-        f"{'GFLOP/frame':>11} {'TFLOP/s':>8} {'MFU':>7}", flush=True)
-  for mode in modes:
-    for b in batches:
-      try:
-        if mode == "train":
-          r = measure_train(b, a.steps, a.width, dtype, obs, models, state)
-        else:
-          r = measure_inference(mode, b, a.steps, a.width, dtype, obs, models,
-                                None if state is None else state.params)
-      except Exception as err:  # e.g. out of device memory at a large batch: report, go on
-        print(f"{mode} batch {b}: failed: {type(err).__name__}: {str(err)[:300]}", flush=True)
-        continue
-      rows.append(r)
-      gf = None if r["flops_per_frame"] is None else r["flops_per_frame"] / 1e9
-      tf = None if r["achieved_flops_per_s"] is None else r["achieved_flops_per_s"] / 1e12
-      print(f"{mode:>9} {b:>5} {r['frames_per_s']:>12,.1f} {r['step_ms']:>9.2f} "
-            f"{r['compile_s']:>9.1f} {_fmt(gf, '11.3f')} {_fmt(tf, '8.3f')} "
-            f"{_fmt(r['mfu'], '7.2%')}", flush=True)
-  if rows and rows[0]["mfu_note"]:
-    print(f"note: {rows[0]['mfu_note']}")
+  def measure(mode, b):
+    if mode == "train":
+      return measure_train(b, a.steps, a.width, dtype, obs, models, state)
+    return measure_inference(mode, b, a.steps, a.width, dtype, obs, models,
+                             None if state is None else state.params)
+
+  def line(r):
+    gf = None if r["flops_per_frame"] is None else r["flops_per_frame"] / 1e9
+    tf = None if r["achieved_flops_per_s"] is None else r["achieved_flops_per_s"] / 1e12
+    return (f"{r['mode']:>9} {r['batch']:>5} {r['frames_per_s']:>12,.1f} {r['step_ms']:>9.2f} "
+            f"{r['compile_s']:>9.1f} {common.fmt(gf, '11.3f')} {common.fmt(tf, '8.3f')} "
+            f"{common.fmt(r['mfu'], '7.2%')}")
+
+  rows = common.sweep(modes, batches, measure, line,
+                      f"{'mode':>9} {'B':>5} {'frames/s':>12} {'ms/step':>9} {'compile s':>9} "
+                      f"{'GFLOP/frame':>11} {'TFLOP/s':>8} {'MFU':>7}")
   command = "jaxplore bench mapper " + " ".join(
       f"--{k}={getattr(a, k)}" for k in ("batch", "steps", "width", "modes", "dtype")
       if hasattr(a, k))
