@@ -15,6 +15,7 @@ def _explore(a):
                                 seed=a.seed, out=a.out, noise=a.noise,
                                 frame_every=a.frame_every,
                                 mapper_checkpoint=a.mapper_checkpoint,
+                                pose_input=a.pose_input,
                                 captioner_checkpoint=a.captioner_checkpoint))
   print(json.dumps({k: v for k, v in summary.items() if k not in ("report", "captions")},
                    indent=2))
@@ -84,6 +85,10 @@ def main(argv=None):
                       "the geometric mapper with raw odometry; 'none' forces the latter; "
                       "'scan-match' the geometric mapper with the parameter-free "
                       "scan-matching pose estimator")
+  e.add_argument("--pose-input", default="local", choices=["local", "projection"],
+                 help="what a checkpoint's pose estimator sees: its mapper's local maps "
+                      "(default) or the geometric projection of the depth, registered into "
+                      "a second global map (navigator_maps.NavMapConfig.pose_input)")
   e.add_argument("--captioner-checkpoint", default="auto", metavar="DIR",
                  help="captioner weights (a `jaxplore train captioner` workdir) to caption the "
                       "view every 25 steps; 'auto' (default) uses weights/captioner/ if it holds "

@@ -16,6 +16,7 @@ import dataclasses
 import functools
 import os
 import time
+import typing
 
 import jax
 import jax.numpy as jnp
@@ -48,6 +49,10 @@ class ExploreArgs:
   # Captions of the view at the end of every chunk (every `chunk` steps) until the speaker
   # policies exist: "auto" uses weights/captioner/ if it holds a checkpoint, "none" none.
   captioner_checkpoint: str | None = "auto"
+  # What a checkpoint's pose estimator sees (`navigator_maps.NavMapConfig.pose_input`):
+  # "local" its mapper's maps, "projection" the depth projection (the geometric choices
+  # always see the projection).
+  pose_input: str = "local"
 
 
 DEFAULT_WEIGHTS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
@@ -58,13 +63,20 @@ def _has_checkpoint(workdir: str) -> bool:
   return os.path.isdir(os.path.join(workdir, "checkpoints"))
 
 
-def load_mapping(choice: str | None, camera) -> tuple[navigator_maps.NavMapConfig, dict]:
+def load_mapping(choice: str | None, camera, *, pose_input: str = "local"
+                 ) -> tuple[navigator_maps.NavMapConfig, dict]:
   """Resolves --mapper-checkpoint to (pipeline config, {'params', 'map_fn', 'pose_fn', 'name'}).
 
   Without weights, params / map_fn / pose_fn are None (geometric mapper, raw odometry).
   'scan-match': the geometric mapper with the parameter-free scan-matching pose estimator
   (`pose.scan_match_delta`, default `ScanMatchConfig`, against the global map).
+  pose_input ('local' | 'projection', `NavMapConfig.pose_input`) is used with a checkpoint
+  only: the geometric choices' pose estimator sees the projection anyway, and a second
+  global map of projections would duplicate their global map.
   """
+  if pose_input not in typing.get_args(navigator_maps.PoseInput):
+    raise ValueError(f"pose_input must be one of {typing.get_args(navigator_maps.PoseInput)}; "
+                     f"got {pose_input!r}")
   if choice == "scan-match":
     from jaxplore.mapping import pose as pose_lib
     cfg = navigator_maps.NavMapConfig(camera=camera, pose_reference="global")
@@ -96,8 +108,10 @@ def load_mapping(choice: str | None, camera) -> tuple[navigator_maps.NavMapConfi
     if k in cam and not np.isclose(float(cam[k]), float(getattr(camera, k))):
       raise ValueError(f"--mapper-checkpoint={path}: the mapper was trained for camera "
                        f"{k}={cam[k]}, the env renders {k}={getattr(camera, k)}")
-  return (navigator_maps.NavMapConfig(camera=camera, local=local),
-          dict(params=params, map_fn=map_fn, pose_fn=pose_fn, name=f"checkpoint {path}"))
+  name = f"checkpoint {path}" + (", pose on the projection" if pose_input == "projection"
+                                 else "")
+  return (navigator_maps.NavMapConfig(camera=camera, local=local, pose_input=pose_input),
+          dict(params=params, map_fn=map_fn, pose_fn=pose_fn, name=name))
 
 
 def _chunk_fn(env: LocoBotEnv, chunk: int, map_cfg: navigator_maps.NavMapConfig,
@@ -174,7 +188,8 @@ def explore(args: ExploreArgs) -> dict:
   out = args.out or os.path.join("runs", "explore-" + time.strftime("%Y%m%d-%H%M%S"))
   scene = generate.generate_scene(args.family, args.split, args.index)
   env = LocoBotEnv(EnvConfig(noise=NoiseConfig(scale=args.noise)))
-  map_cfg, models = load_mapping(args.mapper_checkpoint, env.config.camera)
+  map_cfg, models = load_mapping(args.mapper_checkpoint, env.config.camera,
+                                 pose_input=args.pose_input)
   params = models["params"]
   key = jax.random.PRNGKey(args.seed)
   key, k_reset = jax.random.split(key)
@@ -245,7 +260,9 @@ def explore(args: ExploreArgs) -> dict:
       map_belief_explored_m2=round(mm["belief"]["as_m2"], 3),
       **{f"pose_{k}": v for k, v in est_err.items()},
       **{f"odometry_{k}": v for k, v in odo_err.items()},
-      map_bytes_per_env=registration.global_map_bytes(map_cfg.global_),
+      # The pose map (pose_input="projection") is a second global map.
+      map_bytes_per_env=registration.global_map_bytes(map_cfg.global_)
+      * (2 if map_cfg.pose_input == "projection" else 1),
       wall_seconds=round(wall, 2), compile_and_first_chunk_seconds=round(compile_s, 2),
       device=jax.devices()[0].device_kind,
       captioner=captioner_path or "none (no captioner weights)", captions=captions)

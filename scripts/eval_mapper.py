@@ -4,6 +4,7 @@
       --steps 1000 --csv benchmarks/results/mapper_eval.csv
   python scripts/eval_mapper.py --checkpoint none --family large --episodes 2
   python scripts/eval_mapper.py --checkpoint none --pose-reference previous
+  python scripts/eval_mapper.py --checkpoint weights/mapper-cpu-small --pose-input local
 
 Episodes: the scripted explorer on validation apartments 0..N-1 of the family, `--steps`
 steps each, noise on (`EnvConfig` defaults, `--noise` scales it), one robot per apartment,
@@ -14,10 +15,13 @@ vmap and the host loop are new here). Pipelines:
     registered at the raw-odometry pose (its pose errors ARE the raw odometry's);
   * "scan-match" (unless --no-scan-match): `--mapper-checkpoint scan-match`, the same
     projection with the parameter-free scan-matching pose estimator (`pose.scan_match`);
-  * "neural" (when --checkpoint is given): the checkpoint's mapper + pose estimator.
-The pose estimators match l_t against `--pose-reference` (`navigator_maps`): the global map
-seen from omega_{t-1} (default) or l_{t-1}; the CSV's pipeline column reads e.g.
-"scan-match/global".
+  * "neural" (when --checkpoint is given): the checkpoint's mapper + pose estimator; its
+    pose estimator sees `--pose-input` (`navigator_maps.NavMapConfig.pose_input`): the depth
+    projection, against a second global map of projections (default: the scan matcher
+    needs sharp maps), or the mapper's own local maps.
+The pose estimators match their input against `--pose-reference` (`navigator_maps`): the
+global map seen from omega_{t-1} (default) or the previous map of the same kind; the CSV's
+pipeline column reads e.g. "scan-match/global", "neural/global/projection".
 All pipelines see the same episodes (same keys; the scripted policy reads only the true
 depth, so the trajectories are identical).
 
@@ -53,7 +57,8 @@ POSE_KEYS = ("final_m", "final_deg", "mean_m", "mean_deg")
 
 
 def run_pipeline(env: LocoBotEnv, scenes, keys: jax.Array, choice: str, steps: int,
-                 chunk: int, pose_reference: str = "global") -> dict:
+                 chunk: int, pose_reference: str = "global", pose_input: str = "local"
+                 ) -> dict:
   """Rolls out B episodes with one mapping pipeline; returns per-episode metrics.
 
   Args:
@@ -64,12 +69,14 @@ def run_pipeline(env: LocoBotEnv, scenes, keys: jax.Array, choice: str, steps: i
       --mapper-checkpoint).
     steps, chunk: episode length and the steps per compiled scan.
     pose_reference: the pose estimator's reference map ('global' or 'previous').
+    pose_input: what a checkpoint's pose estimator sees ('local' or 'projection'; ignored
+      by the geometric choices, `explore.load_mapping`).
 
   Returns:
     {'name', 'iou' [B], 'acc_m2' [B], 'as_m2' [B], 'pose_<k>' [B], 'odometry_<k>' [B]
      (k in POSE_KEYS), 'wall_s', 'compile_s'}.
   """
-  map_cfg, models = explore.load_mapping(choice, env.config.camera)
+  map_cfg, models = explore.load_mapping(choice, env.config.camera, pose_input=pose_input)
   map_cfg = dataclasses.replace(map_cfg, pose_reference=pose_reference)
   params = models["params"]
   b = keys.shape[0]
@@ -129,6 +136,9 @@ def main(argv=None) -> list[dict]:
                   help="also run the parameter-free scan-matching pose estimator")
   ap.add_argument("--pose-reference", choices=("global", "previous"), default="global",
                   help="what the pose estimators match l_t against (navigator_maps)")
+  ap.add_argument("--pose-input", choices=("local", "projection"), default="projection",
+                  help="what the neural pipeline's pose estimator sees: the depth projection "
+                       "(default) or the mapper's local maps (navigator_maps)")
   ap.add_argument("--csv", default=None, help="append one row per pipeline to this CSV")
   args = ap.parse_args(argv)
   if args.episodes < 1 or args.steps < 1 or args.chunk < 1:
@@ -149,8 +159,12 @@ def main(argv=None) -> list[dict]:
 
   rows = []
   for label, choice in pipelines:
-    r = run_pipeline(env, scenes, keys, choice, args.steps, args.chunk, args.pose_reference)
-    if label != "projection":
+    pose_input = args.pose_input if label == "neural" else "local"
+    r = run_pipeline(env, scenes, keys, choice, args.steps, args.chunk, args.pose_reference,
+                     pose_input)
+    if label == "neural":
+      label = f"neural/{args.pose_reference}/{args.pose_input}"
+    elif label != "projection":
       label = f"{label}/{args.pose_reference}"
     rows.append(dict(
         device=f"{jax.devices()[0].platform}:{jax.devices()[0].device_kind}",

@@ -1,0 +1,47 @@
+"""Smoke run of scripts/eval_mapper.py: the geometric pipelines on one short episode.
+
+One 6-step episode in two chunks of 3 (the chunk loop runs twice), projection and scan
+matching (no checkpoint): about 55 s on 2 CPU cores, nearly all of it compiling the two
+pipelines.
+"""
+import csv
+import importlib.util
+import os
+
+import pytest
+
+pytest.importorskip("jaxplore.scenes.generate")
+
+SCRIPT = os.path.join(os.path.dirname(__file__), os.pardir, os.pardir, "scripts",
+                      "eval_mapper.py")
+POSE_KEYS = ("final_m", "final_deg", "mean_m", "mean_deg")
+
+
+def _load_script():
+  spec = importlib.util.spec_from_file_location("eval_mapper", SCRIPT)
+  module = importlib.util.module_from_spec(spec)
+  spec.loader.exec_module(module)
+  return module
+
+
+def test_eval_mapper_geometric_rows(tmp_path):
+  path = str(tmp_path / "mapper_eval.csv")
+  rows = _load_script().main(["--checkpoint", "none", "--family", "small", "--episodes", "1",
+                              "--steps", "6", "--chunk", "3", "--csv", path])
+  assert [r["pipeline"] for r in rows] == ["projection", "scan-match/global"]
+  with open(path, newline="") as f:
+    reader = csv.DictReader(f)
+    header, saved = reader.fieldnames, list(reader)
+  columns = ["pipeline", "mapper", "iou", "acc_m2", "as_m2", "device", "commit", "command",
+             *(f"{p}_{k}" for p in ("pose", "odometry") for k in POSE_KEYS)]
+  assert set(columns) <= set(header), header
+  assert [r["pipeline"] for r in saved] == ["projection", "scan-match/global"]
+  for r in saved:
+    assert 0.0 <= float(r["iou"]) <= 1.0, r
+    assert int(r["steps"]) == 6 and int(r["episodes"]) == 1
+  # The projection pipeline's pose IS raw odometry.
+  proj = saved[0]
+  for k in POSE_KEYS:
+    assert float(proj[f"pose_{k}"]) == float(proj[f"odometry_{k}"]), k
+  # Both rows see the same episode, hence the same odometry.
+  assert all(saved[1][f"odometry_{k}"] == proj[f"odometry_{k}"] for k in POSE_KEYS)
