@@ -49,6 +49,7 @@ import numpy as np
 from jaxplore import explore
 from jaxplore.bench import common
 from jaxplore.mapping import geometry, navigator_maps
+from jaxplore.mapping import pose as pose_lib
 from jaxplore.nav import scripted
 from jaxplore.scenes import generate
 from jaxplore.sim.env import EnvConfig, LocoBotEnv, NoiseConfig
@@ -57,8 +58,8 @@ POSE_KEYS = ("final_m", "final_deg", "mean_m", "mean_deg")
 
 
 def run_pipeline(env: LocoBotEnv, scenes, keys: jax.Array, choice: str, steps: int,
-                 chunk: int, pose_reference: str = "global", pose_input: str = "local"
-                 ) -> dict:
+                 chunk: int, pose_reference: str = "global", pose_input: str = "local",
+                 pose_estimator: str = "checkpoint") -> dict:
   """Rolls out B episodes with one mapping pipeline; returns per-episode metrics.
 
   Args:
@@ -71,6 +72,8 @@ def run_pipeline(env: LocoBotEnv, scenes, keys: jax.Array, choice: str, steps: i
     pose_reference: the pose estimator's reference map ('global' or 'previous').
     pose_input: what a checkpoint's pose estimator sees ('local' or 'projection'; ignored
       by the geometric choices, `explore.load_mapping`).
+    pose_estimator: 'checkpoint' (its own) or 'scan-match' (the parameter-free scan matcher
+      with the default `ScanMatchConfig` in its place, to compare mappers at equal pose).
 
   Returns:
     {'name', 'iou' [B], 'acc_m2' [B], 'as_m2' [B], 'pose_<k>' [B], 'odometry_<k>' [B]
@@ -79,6 +82,11 @@ def run_pipeline(env: LocoBotEnv, scenes, keys: jax.Array, choice: str, steps: i
   map_cfg, models = explore.load_mapping(choice, env.config.camera, pose_input=pose_input)
   map_cfg = dataclasses.replace(map_cfg, pose_reference=pose_reference)
   params = models["params"]
+  if pose_estimator == "scan-match" and models["map_fn"] is not None:
+    sm_cfg, local_cfg = pose_lib.ScanMatchConfig(), map_cfg.local
+    models = dict(models, pose_fn=lambda _, ref, local, delta: pose_lib.scan_match_delta(
+        ref, local, delta, sm_cfg, local_cfg), name=models["name"] + ", scan-match pose")
+    params = {"mapper": params["mapper"], "pose": None}
   b = keys.shape[0]
   t0 = time.time()
   k_reset, k_run = jax.vmap(jax.random.split, out_axes=1)(keys)
@@ -139,6 +147,10 @@ def main(argv=None) -> list[dict]:
   ap.add_argument("--pose-input", choices=("local", "projection"), default="projection",
                   help="what the neural pipeline's pose estimator sees: the depth projection "
                        "(default) or the mapper's local maps (navigator_maps)")
+  ap.add_argument("--pose-estimator", choices=("checkpoint", "scan-match"),
+                  default="checkpoint",
+                  help="the neural pipeline's pose estimator: the checkpoint's, or the "
+                       "parameter-free scan matcher (compares mappers at equal pose)")
   ap.add_argument("--csv", default=None, help="append one row per pipeline to this CSV")
   args = ap.parse_args(argv)
   if args.episodes < 1 or args.steps < 1 or args.chunk < 1:
@@ -161,9 +173,11 @@ def main(argv=None) -> list[dict]:
   for label, choice in pipelines:
     pose_input = args.pose_input if label == "neural" else "local"
     r = run_pipeline(env, scenes, keys, choice, args.steps, args.chunk, args.pose_reference,
-                     pose_input)
+                     pose_input, args.pose_estimator)
     if label == "neural":
       label = f"neural/{args.pose_reference}/{args.pose_input}"
+      if args.pose_estimator != "checkpoint":
+        label += f"/{args.pose_estimator}"
     elif label != "projection":
       label = f"{label}/{args.pose_reference}"
     rows.append(dict(
