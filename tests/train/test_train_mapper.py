@@ -119,3 +119,39 @@ def test_resume_then_nan_stops_and_keeps_last_good_checkpoint(first_run):
   for path, x in ck.restore_raw().items():
     np.testing.assert_array_equal(x, good[path])
   ck.close()
+
+
+def test_max_seconds_stops_validates_and_saves(first_run, tmp_path):
+  import shutil
+  workdir = str(tmp_path / "copy")
+  shutil.copytree(first_run[0], workdir)
+  start = ckpt_lib.Checkpointer(workdir).latest_step()
+  # A budget already spent after the first rollout: one rollout (2 steps), then stop.
+  cfg = config_lib.load_config(TINY, SHORT + ["--config.total_steps=100",
+                                             "--config.max_seconds=1e-6"])
+  summary = job.train(cfg, workdir, progress=False)
+  assert summary["step"] == start + 2
+  assert np.isfinite(summary["val/mapper_iou"])
+  assert ckpt_lib.Checkpointer(workdir).latest_step() == start + 2
+
+
+def test_ship_mapper_keeps_only_parameters_and_loads(first_run, tmp_path):
+  import importlib.util
+  import json
+  spec = importlib.util.spec_from_file_location("ship_mapper", "scripts/ship_mapper.py")
+  ship = importlib.util.module_from_spec(spec)
+  spec.loader.exec_module(ship)
+  out = str(tmp_path / "weights")
+  ship.main(["--workdir", first_run[0], "--out", out, "--command", "test", "--commit", "abc"])
+  src = ckpt_lib.Checkpointer(first_run[0])
+  step = src.latest_step()
+  raw = src.restore_raw(step)
+  shipped = ckpt_lib.Checkpointer(out).restore_raw()
+  assert set(shipped) == {k for k in raw if k.startswith("params/")}
+  for k, x in shipped.items():
+    np.testing.assert_array_equal(x, raw[k])
+  map_fn, pose_fn, params, side = ckpt_lib.load_mapping_models(out)
+  assert side["mapper"]["local"]["size"] == 41
+  manifest = json.load(open(f"{out}/MANIFEST.json"))
+  assert manifest["commit"] == "abc" and manifest["step"] == step
+  assert manifest["mapper_parameters"] > 0 and "val/mapper_iou" in manifest["metrics"]
