@@ -82,13 +82,15 @@ def main(argv=None):
   e.add_argument("--mapper-checkpoint", default="auto", metavar="DIR",
                  help="mapper + pose estimator weights: a `jaxplore train mapper` workdir; "
                       "'auto' (default) uses weights/mapper/ if it holds a checkpoint, else "
-                      "the geometric mapper with raw odometry; 'none' forces the latter; "
-                      "'scan-match' the geometric mapper with the parameter-free "
-                      "scan-matching pose estimator")
-  e.add_argument("--pose-input", default="local", choices=["local", "projection"],
-                 help="what a checkpoint's pose estimator sees: its mapper's local maps "
-                      "(default) or the geometric projection of the depth, registered into "
-                      "a second global map (navigator_maps.NavMapConfig.pose_input)")
+                      "'scan-match': the geometric mapper with the parameter-free "
+                      "scan-matching pose estimator; 'none': the geometric mapper with raw "
+                      "odometry")
+  e.add_argument("--pose-input", default="auto", choices=["auto", "local", "projection"],
+                 help="what a checkpoint's pose estimator sees: its mapper's local maps, or "
+                      "the geometric projection of the depth, registered into a second "
+                      "global map (navigator_maps.NavMapConfig.pose_input); 'auto' "
+                      "(default): the projection for a scan matcher without a CNN head, "
+                      "else the local maps")
   e.add_argument("--captioner-checkpoint", default="auto", metavar="DIR",
                  help="captioner weights (a `jaxplore train captioner` workdir) to caption the "
                       "view every 25 steps; 'auto' (default) uses weights/captioner/ if it holds "

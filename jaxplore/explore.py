@@ -43,16 +43,18 @@ class ExploreArgs:
   noise: float = 1.0
   frame_every: int = 50
   chunk: int = 25
-  # "auto": weights/mapper/ if it holds a checkpoint, else the geometric mapper + raw
-  # odometry; "none": always geometric; else a training workdir (with checkpoints/).
+  # "auto": weights/mapper/ if it holds a checkpoint, else the geometric mapper with the
+  # scan-matching pose estimator ("scan-match"); "none": the geometric mapper with raw
+  # odometry; else a training workdir (with checkpoints/).
   mapper_checkpoint: str | None = "auto"
   # Captions of the view at the end of every chunk (every `chunk` steps) until the speaker
   # policies exist: "auto" uses weights/captioner/ if it holds a checkpoint, "none" none.
   captioner_checkpoint: str | None = "auto"
   # What a checkpoint's pose estimator sees (`navigator_maps.NavMapConfig.pose_input`):
   # "local" its mapper's maps, "projection" the depth projection (the geometric choices
-  # always see the projection).
-  pose_input: str = "local"
+  # always see the projection); "auto": "projection" for a scan-matching estimator without
+  # a CNN head (it needs sharp maps), else "local" (what a CNN estimator was trained on).
+  pose_input: str = "auto"
 
 
 DEFAULT_WEIGHTS = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))),
@@ -63,20 +65,23 @@ def _has_checkpoint(workdir: str) -> bool:
   return os.path.isdir(os.path.join(workdir, "checkpoints"))
 
 
-def load_mapping(choice: str | None, camera, *, pose_input: str = "local"
+def load_mapping(choice: str | None, camera, *, pose_input: str = "auto"
                  ) -> tuple[navigator_maps.NavMapConfig, dict]:
   """Resolves --mapper-checkpoint to (pipeline config, {'params', 'map_fn', 'pose_fn', 'name'}).
 
-  Without weights, params / map_fn / pose_fn are None (geometric mapper, raw odometry).
-  'scan-match': the geometric mapper with the parameter-free scan-matching pose estimator
-  (`pose.scan_match_delta`, default `ScanMatchConfig`, against the global map).
-  pose_input ('local' | 'projection', `NavMapConfig.pose_input`) is used with a checkpoint
-  only: the geometric choices' pose estimator sees the projection anyway, and a second
-  global map of projections would duplicate their global map.
+  'none': params / map_fn / pose_fn are None (geometric mapper, raw odometry).
+  'scan-match' (and 'auto' when weights/mapper/ holds no checkpoint): the geometric mapper
+  with the parameter-free scan-matching pose estimator (`pose.scan_match_delta`, default
+  `ScanMatchConfig`, against the global map; 0.29x the final position error of raw odometry
+  over 1000-step episodes, benchmarks/README.md).
+  pose_input ('auto' | 'local' | 'projection', `NavMapConfig.pose_input`) is used with a
+  checkpoint only: the geometric choices' pose estimator sees the projection anyway, and a
+  second global map of projections would duplicate their global map. 'auto' picks
+  'projection' for a scan-matching estimator without a CNN head, else 'local'.
   """
-  if pose_input not in typing.get_args(navigator_maps.PoseInput):
-    raise ValueError(f"pose_input must be one of {typing.get_args(navigator_maps.PoseInput)}; "
-                     f"got {pose_input!r}")
+  choices = ("auto",) + typing.get_args(navigator_maps.PoseInput)
+  if pose_input not in choices:
+    raise ValueError(f"pose_input must be one of {choices}; got {pose_input!r}")
   if choice == "scan-match":
     from jaxplore.mapping import pose as pose_lib
     cfg = navigator_maps.NavMapConfig(camera=camera, pose_reference="global")
@@ -89,7 +94,9 @@ def load_mapping(choice: str | None, camera, *, pose_input: str = "local"
   if choice in (None, "", "none"):
     path = None
   elif choice == "auto":
-    path = DEFAULT_WEIGHTS if _has_checkpoint(DEFAULT_WEIGHTS) else None
+    if not _has_checkpoint(DEFAULT_WEIGHTS):
+      return load_mapping("scan-match", camera)
+    path = DEFAULT_WEIGHTS
   else:
     if not _has_checkpoint(choice):
       raise ValueError(f"--mapper-checkpoint={choice}: no checkpoints/ folder there; pass a "
@@ -102,6 +109,10 @@ def load_mapping(choice: str | None, camera, *, pose_input: str = "local"
   from jaxplore.mapping.projection import LocalMapConfig
   from jaxplore.train import checkpoint
   map_fn, pose_fn, params, side = checkpoint.load_mapping_models(path)
+  if pose_input == "auto":
+    scan_only = (side["pose"].get("scan_match") is not None
+                 and not side["pose"].get("learn_residual", True))
+    pose_input = "projection" if scan_only else "local"
   local = checkpoint.config_from_json(LocalMapConfig, side["mapper"].get("local", {}))
   cam = side["mapper"].get("camera", {})
   for k in ("rows", "width", "hfov_deg", "height"):
