@@ -51,6 +51,7 @@ def get_config() -> ml_collections.ConfigDict:
   c.model.dec_layers = 0
   c.model.enc_layers = 0
   c.model.max_len = 24
+  c.model.dtype = "bfloat16"   # compute dtype on the GPU (tensor cores); parameters, logits and softmax stay float32
 
   c.xe = ml_collections.ConfigDict()
   c.xe.steps = 30_000

@@ -47,6 +47,7 @@ def get_config() -> ml_collections.ConfigDict:
   c.model.dec_layers = 2
   c.model.enc_layers = 1
   c.model.max_len = 20         # decoder positions = most generated tokens ([EOS] included)
+  c.model.dtype = "float32"   # compute dtype; parameters stay float32
 
   c.xe = ml_collections.ConfigDict()
   c.xe.steps = 24

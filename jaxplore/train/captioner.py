@@ -194,14 +194,19 @@ def dataset_features(clip: clip_job.LoadedCLIP, ds: data_lib.CaptionDataset,
 
 def model_config(config: ml_collections.ConfigDict, vocab_size: int,
                  feature_dim: int) -> cap_lib.CaptionerConfig:
-  """The paper's preset `config.model.size`, with the non-zero overrides of config.model."""
+  """The paper's preset `config.model.size`, with the non-zero overrides of config.model
+  and its compute dtype (model.dtype, float32 when absent)."""
   m = config.model
   if m.size not in cap_lib.SIZES:
     raise ValueError(f"model.size={m.size!r}: choose one of {sorted(cap_lib.SIZES)}")
   cfg = cap_lib.captioner_config(m.size, vocab_size, feature_dim, max_len=m.max_len,
                                  kind=config.features)
   over = {k: m[k] for k in ("d_model", "num_heads", "dec_layers", "enc_layers") if m[k]}
-  cfg = dataclasses.replace(cfg, **over)
+  # Compute dtype (parameters stay float32); configs from before the key are float32.
+  dtype = m.get("dtype", "float32")
+  if dtype not in ("float32", "bfloat16"):
+    raise ValueError(f"model.dtype={dtype!r}: choose 'float32' or 'bfloat16' (GPU)")
+  cfg = dataclasses.replace(cfg, dtype=dtype, **over)
   if cfg.d_model % cfg.num_heads:
     raise ValueError(f"model d_model={cfg.d_model} is not divisible by num_heads="
                      f"{cfg.num_heads}")

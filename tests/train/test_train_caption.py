@@ -261,3 +261,13 @@ def test_instance_boxes_cover_the_listed_objects(views, clip_run):
   b = boxes[valid]
   assert (b[:, 0] < b[:, 2]).all() and (b[:, 1] < b[:, 3]).all()
   assert (b >= 0).all() and (b <= 1).all()
+
+
+def test_model_config_compute_dtype():
+  cfg = config_lib.load_config("configs/captioner/clip_tiny.py", [])
+  assert cap_job.model_config(cfg, 100, 64).dtype == "bfloat16"    # the GPU configs
+  cfg = config_lib.load_config("configs/captioner/tiny.py", [])
+  assert cap_job.model_config(cfg, 100, 64).dtype == "float32"
+  bad = config_lib.load_config("configs/captioner/tiny.py", ["--config.model.dtype=float16"])
+  with pytest.raises(ValueError, match="model.dtype='float16'"):
+    cap_job.model_config(bad, 100, 64)
