@@ -325,12 +325,8 @@ def load_captioner(workdir: str, step: int | None = None) -> LoadedCaptioner:
   """
   ckpt = ckpt_lib.Checkpointer(workdir, max_to_keep=None)
   try:
-    step = ckpt._resolve(step)
-    side = ckpt.read_sidecar(step)
-    if side.get("kind") != KIND:
-      raise ckpt_lib.CheckpointMismatchError(
-          f"{ckpt.step_dir(step)} is a {side.get('kind')!r} checkpoint, not a captioner "
-          f"({KIND!r}); pass the workdir of `jaxplore train captioner`")
+    step, side = ckpt_lib.read_sidecar_of_kind(ckpt, step, KIND, "captioner",
+                                               "jaxplore train captioner")
     cfg = ckpt_lib.config_from_json(cap_lib.CaptionerConfig, side["captioner"])
     graphdef, params = nnx.split(cap_lib.make_captioner(cfg))
     params = ckpt_lib.restore_like(ckpt, step, {"params": params})["params"]

@@ -282,6 +282,24 @@ def load_mapping_models(workdir: str, step: int | None = None):
   return map_fn, pose_fn, params["params"], side
 
 
+def read_sidecar_of_kind(ckpt: "Checkpointer", step: int | None, kind: str,
+                        what: str, command: str) -> tuple[int, dict]:
+  """(resolved step, sidecar) of a checkpoint that must hold `kind` (e.g. a CLIP).
+
+  Raises:
+    FileNotFoundError: no checkpoint (at `step`).
+    CheckpointMismatchError: the sidecar names another kind; the message says which workdir
+      to pass (the one `command` writes).
+  """
+  step = ckpt._resolve(step)
+  side = ckpt.read_sidecar(step)
+  if side.get("kind") != kind:
+    raise CheckpointMismatchError(
+        f"{ckpt.step_dir(step)} is a {side.get('kind')!r} checkpoint, not a {what} "
+        f"({kind!r}); pass the workdir of `{command}`")
+  return step, side
+
+
 def restore_like(ckpt: "Checkpointer", step: int, like: dict) -> dict:
   """The arrays of checkpoint `step` shaped like `like` (a dict of pytrees, e.g. params).
 

@@ -234,12 +234,7 @@ def load_clip(workdir: str, step: int | None = None) -> LoadedCLIP:
   """
   ckpt = ckpt_lib.Checkpointer(workdir, max_to_keep=None)
   try:
-    step = ckpt._resolve(step)
-    side = ckpt.read_sidecar(step)
-    if side.get("kind") != KIND:
-      raise ckpt_lib.CheckpointMismatchError(
-          f"{ckpt.step_dir(step)} is a {side.get('kind')!r} checkpoint, not a CLIP "
-          f"({KIND!r}); pass the workdir of `jaxplore train clip`")
+    step, side = ckpt_lib.read_sidecar_of_kind(ckpt, step, KIND, "CLIP", "jaxplore train clip")
     cfg = ckpt_lib.config_from_json(clip_lib.CLIPConfig, side["clip"])
     graphdef, params, rest = nnx.split(clip_lib.make_clip(cfg), nnx.Param, ...)
     like = ckpt_lib.restore_like(ckpt, step, {"params": params, "rest": rest})

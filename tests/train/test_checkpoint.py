@@ -96,3 +96,17 @@ def test_data_files_stay_under_the_repo_limit(tmp_path):
   sizes = [os.path.getsize(os.path.join(r, f)) for r, _, fs in os.walk(tmp_path) for f in fs]
   assert sum(sizes) > 16 * 2**20 and max(sizes) <= 16 * 2**20
   assert np.array_equal(ckpt.restore(state)["b"], state["b"])
+
+
+def test_loading_a_checkpoint_of_another_kind_names_the_right_workdir(tmp_path):
+  from jaxplore.train import captioner as cap_job
+  from jaxplore.train import clip as clip_job
+  ck = ckpt_lib.Checkpointer(str(tmp_path))
+  ck.save(1, {"params": {"w": np.zeros(2, np.float32)}}, {"kind": "jaxplore.mapper+pose"})
+  ck.close()
+  with pytest.raises(ckpt_lib.CheckpointMismatchError,
+                     match=r"'jaxplore.mapper\+pose' checkpoint, not a CLIP.*jaxplore train clip"):
+    clip_job.load_clip(str(tmp_path))
+  with pytest.raises(ckpt_lib.CheckpointMismatchError,
+                     match=r"not a captioner.*jaxplore train captioner"):
+    cap_job.load_captioner(str(tmp_path))
