@@ -187,8 +187,8 @@ def main(argv=None):
   bm.add_argument("--batch", default="1,16,256", help="comma-separated batch sizes")
   bm.add_argument("--steps", type=int, default=20, help="timed steps per measurement")
   bm.add_argument("--width", type=float, default=1.0, help="model channel multiplier")
-  bm.add_argument("--modes", default="geometric,neural,train",
-                  help="comma-separated subset of geometric,neural,train")
+  bm.add_argument("--modes", default="geometric,scan-match,neural,train",
+                  help="comma-separated subset of geometric,scan-match,neural,train")
   bm.add_argument("--dtype", default="float32", choices=["float32", "bfloat16"],
                   help="mapper / pose compute dtype")
   bm.add_argument("--csv", default=None, help="append rows to this CSV")

@@ -46,18 +46,19 @@ def test_bench_mapper_runs_on_cpu(tmp_path):
   from jaxplore.bench import mapper as bench
   csv_path = str(tmp_path / "b.csv")
   rows = bench.main(argparse.Namespace(batch="1", steps=1, width=0.125,
-                                       modes="geometric,neural,train", dtype="float32",
+                                       modes="geometric,scan-match,neural,train", dtype="float32",
                                        csv=csv_path, json=False))
-  assert [r["mode"] for r in rows] == ["geometric", "neural", "train"]
+  assert [r["mode"] for r in rows] == ["geometric", "scan-match", "neural", "train"]
   for r in rows:
     assert math.isfinite(r["frames_per_s"]) and r["frames_per_s"] > 0
     assert math.isfinite(r["compile_s"])
     assert r["flops_per_frame"] is None or r["flops_per_frame"] > 0
     assert r["mfu"] is None and "MFU" in r["mfu_note"]   # CPU: no peak in the table
     assert r["commit"] and r["device"]
-  neural = rows[1]["flops_per_frame"]
-  assert neural is None or neural > rows[0]["flops_per_frame"]
-  assert open(csv_path).read().count("\n") == 4
+  geometric, scan, neural = (rows[i]["flops_per_frame"] for i in range(3))
+  assert scan is None or scan > geometric          # the cost volume is extra work
+  assert neural is None or neural > geometric
+  assert open(csv_path).read().count("\n") == 5
   assert bench.peak_flops("NVIDIA H100 80GB HBM3") == 989e12
   assert bench.peak_flops("NVIDIA H200") == 989e12
   assert bench.peak_flops("cpu") is None

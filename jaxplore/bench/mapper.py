@@ -3,6 +3,9 @@
 Modes (each row one batch size B):
   geometric  depth projection + raw-odometry pose + registration (`navigator_maps.map_step`
              without weights): the classical pipeline `jaxplore explore` runs by default;
+  scan-match depth projection + the parameter-free scan-matching pose estimator
+             (`pose.scan_match_delta`, default `ScanMatchConfig`, against the global map) +
+             registration: what `jaxplore explore` runs without weights/mapper/;
   neural     mapper + pose estimator + registration (randomly initialised weights of the
              shipped architecture at `--width`; speed does not depend on the values);
   train      `mapping.train.make_train_step` (mapper + pose estimator, forward + backward +
@@ -36,7 +39,7 @@ from jaxplore.mapping import pose as pose_lib
 from jaxplore.mapping import registration
 from jaxplore.mapping import train as train_lib
 
-MODES = ("geometric", "neural", "train")
+MODES = ("geometric", "scan-match", "neural", "train")
 
 # The peak table and XLA's FLOP count are shared with the other benches (bench.common).
 PEAK_BF16 = common.PEAK_BF16
@@ -100,6 +103,11 @@ def measure_inference(mode: str, batch: int, steps: int, width: float, dtype: st
   map_fn = pose_fn = None
   if mode == "neural":
     map_fn, pose_fn = train_lib.make_apply(models)
+  elif mode == "scan-match":
+    sm_cfg = pose_lib.ScanMatchConfig()
+    pose_fn = lambda _, ref, local, delta: pose_lib.scan_match_delta(ref, local, delta, sm_cfg,
+                                                                     cfg.local)
+    params = {"pose": None}   # no parameters: only switches the pose estimator on
   else:
     params = None
   step = jax.vmap(functools.partial(navigator_maps.map_step, cfg=cfg, map_fn=map_fn,
