@@ -85,11 +85,8 @@ def load_mapping(choice: str | None, camera, *, pose_input: str = "auto"
   if choice == "scan-match":
     from jaxplore.mapping import pose as pose_lib
     cfg = navigator_maps.NavMapConfig(camera=camera, pose_reference="global")
-    sm_cfg = pose_lib.ScanMatchConfig()
-    pose_fn = lambda _, ref, local, delta: pose_lib.scan_match_delta(ref, local, delta, sm_cfg,
-                                                                     cfg.local)
-    # No parameters: {'pose': None} only switches the pose estimator on in map_step.
-    return cfg, dict(params={"pose": None}, map_fn=None, pose_fn=pose_fn,
+    return cfg, dict(params={"pose": None}, map_fn=None,
+                     pose_fn=pose_lib.scan_match_pose_fn(cfg.local),
                      name="geometric projection + scan matching")
   if choice in (None, "", "none"):
     path = None

@@ -83,9 +83,8 @@ def run_pipeline(env: LocoBotEnv, scenes, keys: jax.Array, choice: str, steps: i
   map_cfg = dataclasses.replace(map_cfg, pose_reference=pose_reference)
   params = models["params"]
   if pose_estimator == "scan-match" and models["map_fn"] is not None:
-    sm_cfg, local_cfg = pose_lib.ScanMatchConfig(), map_cfg.local
-    models = dict(models, pose_fn=lambda _, ref, local, delta: pose_lib.scan_match_delta(
-        ref, local, delta, sm_cfg, local_cfg), name=models["name"] + ", scan-match pose")
+    models = dict(models, pose_fn=pose_lib.scan_match_pose_fn(map_cfg.local),
+                  name=models["name"] + ", scan-match pose")
     params = {"mapper": params["mapper"], "pose": None}
   b = keys.shape[0]
   t0 = time.time()

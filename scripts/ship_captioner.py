@@ -11,7 +11,7 @@ import os
 import shutil
 import subprocess
 
-LIMIT = 16 * 2**20
+from jaxplore.train import checkpoint
 
 
 def _latest(workdir: str) -> str:
@@ -55,11 +55,10 @@ def main():
                   captioner_eval=evals)
   with open(os.path.join(a.out, "MANIFEST.json"), "w") as f:
     json.dump(manifest, f, indent=2)
-  for root, _, files in os.walk(a.out):
-    for name in files:
-      size = os.path.getsize(os.path.join(root, name))
-      if size > LIMIT:
-        raise SystemExit(f"{os.path.join(root, name)} is {size / 2**20:.1f} MB > 16 MB")
+  big = checkpoint.files_over_limit(a.out)
+  if big:
+    raise SystemExit(f"over the 16 MB a shipped file may weigh: {', '.join(big)}; lower "
+                     "checkpoint.DATA_FILE_BYTES or ship fewer arrays")
   print(json.dumps(manifest, indent=2)[:3000])
 
 

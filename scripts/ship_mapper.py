@@ -20,8 +20,6 @@ import numpy as np
 
 from jaxplore.train import checkpoint
 
-LIMIT = 16 * 2**20
-
 
 def last_metrics(workdir: str) -> dict:
   """The latest value of every key in workdir/metrics.jsonl ({} if there is none)."""
@@ -68,11 +66,10 @@ def main(argv=None):
                   metrics=last_metrics(a.workdir), config=side.get("config", {}))
   with open(os.path.join(a.out, "MANIFEST.json"), "w") as f:
     json.dump(manifest, f, indent=1)
-  for root, _, files in os.walk(a.out):
-    for name in files:
-      size = os.path.getsize(os.path.join(root, name))
-      if size > LIMIT:
-        raise SystemExit(f"{os.path.join(root, name)} is {size / 2**20:.1f} MB > 16 MB")
+  big = checkpoint.files_over_limit(a.out)
+  if big:
+    raise SystemExit(f"over the 16 MB a shipped file may weigh: {', '.join(big)}; lower "
+                     "checkpoint.DATA_FILE_BYTES or ship fewer arrays")
   print(json.dumps({k: v for k, v in manifest.items() if k != "config"}, indent=1))
 
 

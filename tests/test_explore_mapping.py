@@ -62,3 +62,24 @@ def test_bench_mapper_runs_on_cpu(tmp_path):
   assert bench.peak_flops("NVIDIA H100 80GB HBM3") == 989e12
   assert bench.peak_flops("NVIDIA H200") == 989e12
   assert bench.peak_flops("cpu") is None
+
+
+def test_load_mapping_resolves_auto_choices(monkeypatch, tmp_path):
+  from jaxplore import explore
+  from jaxplore.sim.env import EnvConfig
+  camera = EnvConfig().camera
+  # The shipped scan-matching checkpoint (no CNN head) gets the projection as pose input,
+  # the CNN one of weights/mapper-cpu-small its own local maps.
+  cfg, models = explore.load_mapping("weights/mapper-cpu-l101", camera)
+  assert cfg.pose_input == "projection" and cfg.local.size == 101
+  cfg, _ = explore.load_mapping("weights/mapper-cpu-small", camera)
+  assert cfg.pose_input == "local" and cfg.local.size == 61
+  cfg, _ = explore.load_mapping("weights/mapper-cpu-small", camera, pose_input="projection")
+  assert cfg.pose_input == "projection"
+  # --mapper-checkpoint auto without weights/mapper/: the scan matcher, not raw odometry.
+  monkeypatch.setattr(explore, "DEFAULT_WEIGHTS", str(tmp_path / "no-weights"))
+  cfg, models = explore.load_mapping("auto", camera)
+  assert models["name"] == "geometric projection + scan matching"
+  assert models["map_fn"] is None and models["params"] == {"pose": None}
+  with pytest.raises(ValueError, match="pose_input must be one of"):
+    explore.load_mapping("none", camera, pose_input="sideways")

@@ -9,21 +9,18 @@ As configs/captioner/clip_tiny.py (same data, features, XE and SCST budgets) wit
 model.size="base". Expected time: to be measured (one H100). Expected result: to be
 measured — test CIDEr-D at or above the Tiny model's.
 """
-import importlib.util
 import os
+
+from jaxplore.train.config import load_config_file
 
 
 def _sibling(name):
-  # Config files are loaded by path (not as a package), so import the sibling by path too.
-  spec = importlib.util.spec_from_file_location(
-      f"_captioner_{name}", os.path.join(os.path.dirname(os.path.abspath(__file__)), name))
-  mod = importlib.util.module_from_spec(spec)
-  spec.loader.exec_module(mod)
-  return mod
+  # Config files are loaded by path (not as a package), so load the sibling by path too.
+  return load_config_file(os.path.join(os.path.dirname(os.path.abspath(__file__)), name))
 
 
 def get_config():
-  c = _sibling("clip_tiny.py").get_config()
+  c = _sibling("clip_tiny.py")
   with c.unlocked():
     c.model.size = "base"
   return c.lock()

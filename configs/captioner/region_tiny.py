@@ -8,21 +8,18 @@ image plus up to 4 visible instances, their boxes re-rendered from the scene and
 captions.json (`jaxplore.train.captioner.instance_boxes`). Expected time: under a minute on
 2 CPU cores. Expected result: the XE loss falls; metrics are not meaningful at this size.
 """
-import importlib.util
 import os
+
+from jaxplore.train.config import load_config_file
 
 
 def _sibling(name):
-  # Config files are loaded by path (not as a package), so import the sibling by path too.
-  spec = importlib.util.spec_from_file_location(
-      f"_captioner_{name}", os.path.join(os.path.dirname(os.path.abspath(__file__)), name))
-  mod = importlib.util.module_from_spec(spec)
-  spec.loader.exec_module(mod)
-  return mod
+  # Config files are loaded by path (not as a package), so load the sibling by path too.
+  return load_config_file(os.path.join(os.path.dirname(os.path.abspath(__file__)), name))
 
 
 def get_config():
-  c = _sibling("tiny.py").get_config()
+  c = _sibling("tiny.py")
   with c.unlocked():
     c.features = "region"
   return c.lock()

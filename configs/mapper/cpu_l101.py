@@ -11,19 +11,16 @@ rollouts feed it the projection (prev_local) and no mapper pass is spent on l_{t
 A wall-clock budget (max_seconds) ends the run. Measured time and result:
 benchmarks/README.md ("scripts/eval_mapper.py").
 """
-import importlib.util
 import os
 
 import ml_collections
 
+from jaxplore.train.config import load_config_file
+
 
 def get_config() -> ml_collections.ConfigDict:
-  spec = importlib.util.spec_from_file_location(
-      "_mapper_cpu_small",
-      os.path.join(os.path.dirname(os.path.abspath(__file__)), "cpu_small.py"))
-  base = importlib.util.module_from_spec(spec)
-  spec.loader.exec_module(base)
-  c = base.get_config().unlock()
+  here = os.path.dirname(os.path.abspath(__file__))
+  c = load_config_file(os.path.join(here, "cpu_small.py")).unlock()
   c.total_steps = 4000
   c.max_seconds = 1500.0
   c.checkpoint_every = 200

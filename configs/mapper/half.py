@@ -13,18 +13,16 @@ The pose estimator is the scan-matching cost volume with a learned temperature (
 residual: see configs/mapper/cpu_small.py).
 Measured time and result: weights/mapper/MANIFEST.json and benchmarks/README.md.
 """
-import importlib.util
 import os
 
 import ml_collections
 
+from jaxplore.train.config import load_config_file
+
 
 def get_config() -> ml_collections.ConfigDict:
-  spec = importlib.util.spec_from_file_location(
-      "_mapper_default", os.path.join(os.path.dirname(os.path.abspath(__file__)), "default.py"))
-  default = importlib.util.module_from_spec(spec)
-  spec.loader.exec_module(default)
-  c = default.get_config().unlock()
+  here = os.path.dirname(os.path.abspath(__file__))
+  c = load_config_file(os.path.join(here, "default.py")).unlock()
   c.total_steps = 200_000
   c.max_seconds = 390.0
   c.batch_size = 64

@@ -104,9 +104,7 @@ def measure_inference(mode: str, batch: int, steps: int, width: float, dtype: st
   if mode == "neural":
     map_fn, pose_fn = train_lib.make_apply(models)
   elif mode == "scan-match":
-    sm_cfg = pose_lib.ScanMatchConfig()
-    pose_fn = lambda _, ref, local, delta: pose_lib.scan_match_delta(ref, local, delta, sm_cfg,
-                                                                     cfg.local)
+    pose_fn = pose_lib.scan_match_pose_fn(cfg.local)
     params = {"pose": None}   # no parameters: only switches the pose estimator on
   else:
     params = None

@@ -303,6 +303,14 @@ def scan_match_delta(reference: jax.Array, local: jax.Array, sensor_delta: jax.A
   return delta.at[2].set(geometry.wrap_angle(delta[2]))
 
 
+def scan_match_pose_fn(local_cfg: LocalMapConfig, cfg: ScanMatchConfig = ScanMatchConfig()):
+  """`scan_match_delta` as a `navigator_maps.PoseFn`: (params, reference, local, delta) ->
+  corrected delta [3]. It has no parameters: pass {'pose': None} as map_step's params['pose']
+  (a non-None params dict is what switches the pose estimator on there)."""
+  return lambda _, reference, local, delta: scan_match_delta(reference, local, delta, cfg,
+                                                             local_cfg)
+
+
 # ------------------------------------------------------------------------------------------
 # The estimator.
 

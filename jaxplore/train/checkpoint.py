@@ -125,6 +125,19 @@ def _signature(flat: dict[str, Any]) -> dict[str, tuple[tuple[int, ...], str]]:
 # Shipped weights live in git, where each file must stay under 16 MB: OCDBT otherwise packs a
 # whole checkpoint into one data file. Arrays are split across files at this target size.
 DATA_FILE_BYTES = 8 * 2**20
+# What a file that ships in the repo may weigh (weights/, scripts/ship_*.py).
+SHIPPED_FILE_LIMIT_BYTES = 16 * 2**20
+
+
+def files_over_limit(folder: str, limit: int = SHIPPED_FILE_LIMIT_BYTES) -> list[str]:
+  """'path (X MB)' for each file under `folder` larger than `limit` bytes."""
+  out = []
+  for root, _, files in os.walk(folder):
+    for name in sorted(files):
+      path = os.path.join(root, name)
+      if os.path.getsize(path) > limit:
+        out.append(f"{path} ({os.path.getsize(path) / 2**20:.1f} MB)")
+  return out
 
 
 class Checkpointer:

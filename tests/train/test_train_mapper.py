@@ -155,3 +155,6 @@ def test_ship_mapper_keeps_only_parameters_and_loads(first_run, tmp_path):
   manifest = json.load(open(f"{out}/MANIFEST.json"))
   assert manifest["commit"] == "abc" and manifest["step"] == step
   assert manifest["mapper_parameters"] > 0 and "val/mapper_iou" in manifest["metrics"]
+  assert ckpt_lib.files_over_limit(out) == []
+  over = ckpt_lib.files_over_limit(out, limit=100)   # the sidecar and data files are > 100 B
+  assert over and all(" MB)" in x and x.startswith(out) for x in over)
