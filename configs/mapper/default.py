@@ -74,4 +74,8 @@ def get_config() -> ml_collections.ConfigDict:
   c.optim.pose_weight = 1.0
   c.optim.pose_grad_to_mapper = False
   c.optim.max_grad_norm = 0.0
+  # Obstacle cells count 3x in the obstacle BCE: with 1 the CPU mapper called almost
+  # nothing occupied (occupied IoU 0.005, benchmarks/README.md). At the 0.5 threshold a
+  # weight w marks a cell occupied once its probability of being so passes 1 / (1 + w).
+  c.optim.occupied_weight = 3.0
   return c.lock()

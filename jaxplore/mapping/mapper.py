@@ -201,8 +201,8 @@ class Mapper(nnx.Module):
     return logits[0] if single else logits
 
 
-def mapper_loss(logits: jax.Array, gt_local: jax.Array,
-                gt_mask: jax.Array) -> tuple[jax.Array, dict[str, jax.Array]]:
+def mapper_loss(logits: jax.Array, gt_local: jax.Array, gt_mask: jax.Array,
+                occupied_weight: float = 1.0) -> tuple[jax.Array, dict[str, jax.Array]]:
   """OccAnt per-cell binary cross-entropy against ground-truth local maps.
 
   Targets (`registration.crop_gt_local_map` with the true pose): channel 0 = 1 on obstacle
@@ -214,11 +214,16 @@ def mapper_loss(logits: jax.Array, gt_local: jax.Array,
       ends (with a mask, target 1 everywhere would teach it to mark beyond the outer walls
       explored).
   Averages run over the batch and cells together (sum / count); an all-zero mask gives 0.
+  `occupied_weight` multiplies the obstacle BCE of cells whose target is 1 (the count in
+  the denominator stays the cell count): obstacles are ~10 % of the cells inside an
+  apartment, and with weight 1 a small mapper learns to call almost nothing occupied
+  (benchmarks/README.md, "why the CPU mapper loses IoU on small").
 
   Args:
     logits: [B, L, L, 2] float32 mapper output.
     gt_local: [B, L, L, 2] float32 in {0, 1} (soft targets in [0, 1] work too).
     gt_mask: [B, L, L] float32 in {0, 1}.
+    occupied_weight: weight (> 0) of obstacle-target cells in the obstacle BCE.
 
   Returns:
     loss: [] float32 = occupancy BCE + explored BCE.
@@ -226,7 +231,9 @@ def mapper_loss(logits: jax.Array, gt_local: jax.Array,
   """
   bce = optax.sigmoid_binary_cross_entropy(logits, gt_local)
   mask = gt_mask.astype(jnp.float32)
-  occ = jnp.sum(bce[..., 0] * mask) / jnp.maximum(jnp.sum(mask), 1.0)
+  occ_target = gt_local[..., 0]
+  cell_weight = mask * (1.0 + (occupied_weight - 1.0) * occ_target)
+  occ = jnp.sum(bce[..., 0] * cell_weight) / jnp.maximum(jnp.sum(mask), 1.0)
   exp = jnp.mean(bce[..., 1])
   return occ + exp, {"occ_bce": occ, "exp_bce": exp}
 

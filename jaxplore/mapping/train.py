@@ -14,7 +14,7 @@ Data (built by the caller from the simulator; B samples, one step of one agent e
     'true_delta':   [B, 3] float32 relative(true omega_{t-1}, true omega_t),
     'pose_valid':   optional [B] float32, 0 where t is an episode's first step,
   }
-Loss = mapper_loss(mapper(rgb, depth), gt_local, gt_mask)
+Loss = mapper_loss(mapper(rgb, depth), gt_local, gt_mask, occupied_weight)
        + pose_weight * pose_loss(pose(prev_local, sigmoid(logits), sensor_delta), true_delta).
 l_t enters the pose estimator through stop_gradient unless `pose_grad_to_mapper`, so the
 pose loss does not pull the map away from its own target. Adam, lr 1e-3 (the paper).
@@ -42,6 +42,12 @@ class TrainConfig:
   pose_weight: float = 1.0
   pose_grad_to_mapper: bool = False
   max_grad_norm: float | None = None   # global-norm clipping if set
+  occupied_weight: float = 1.0   # obstacle-target cells' weight in the BCE (mapper_loss)
+
+  def __post_init__(self):
+    if not self.occupied_weight > 0:
+      raise ValueError(f"occupied_weight = {self.occupied_weight}: it weights obstacle cells "
+                       "in the mapper's BCE and must be > 0 (1 = unweighted)")
 
 
 @struct.dataclass
@@ -87,7 +93,8 @@ def loss_fn(params: Any, models: Models, batch: dict[str, jax.Array],
   mapper = nnx.merge(models.mapper, params["mapper"])
   pose_net = nnx.merge(models.pose, params["pose"])
   logits = mapper(batch["rgb"], batch["depth"])
-  m_loss, m_aux = mapper_lib.mapper_loss(logits, batch["gt_local"], batch["gt_mask"])
+  m_loss, m_aux = mapper_lib.mapper_loss(logits, batch["gt_local"], batch["gt_mask"],
+                                         cfg.occupied_weight)
   local = jax.nn.sigmoid(logits)
   if not cfg.pose_grad_to_mapper:
     local = jax.lax.stop_gradient(local)

@@ -67,7 +67,8 @@ def build_configs(config: ml_collections.ConfigDict) -> dict[str, Any]:
   tcfg = train_lib.TrainConfig(
       learning_rate=c.optim.learning_rate, pose_weight=c.optim.pose_weight,
       pose_grad_to_mapper=c.optim.pose_grad_to_mapper,
-      max_grad_norm=c.optim.max_grad_norm if c.optim.max_grad_norm > 0 else None)
+      max_grad_norm=c.optim.max_grad_norm if c.optim.max_grad_norm > 0 else None,
+      occupied_weight=c.optim.get("occupied_weight", 1.0))
   data = data_lib.DataConfig(family=c.data.family, split="train",
                              first_scene=c.data.first_scene, num_envs=c.data.num_envs,
                              rollout_steps=c.data.rollout_steps,

@@ -2,6 +2,7 @@
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from jaxplore.mapping import mapper, pose, projection, train
 
@@ -48,6 +49,18 @@ def test_mapper_loss_hand_value():
   loss, aux = mapper.mapper_loss(logits, gt, mask)
   np.testing.assert_allclose(aux["occ_bce"], np.log(2), rtol=1e-6)
   np.testing.assert_allclose(loss, 2 * np.log(2), rtol=1e-6)
+
+
+def test_mapper_loss_occupied_weight_scales_obstacle_cells_only():
+  logits = jnp.zeros((1, 2, 2, 2))
+  gt = jnp.zeros((1, 2, 2, 2)).at[0, 0, 0, 0].set(1.0)   # one obstacle cell, one free
+  mask = jnp.array([[[1.0, 1.0], [0.0, 0.0]]])
+  _, aux = mapper.mapper_loss(logits, gt, mask, occupied_weight=3.0)
+  np.testing.assert_allclose(aux["occ_bce"], (3 + 1) * np.log(2) / 2, rtol=1e-6)
+  _, aux1 = mapper.mapper_loss(logits, gt, mask)
+  np.testing.assert_allclose(aux1["occ_bce"], np.log(2), rtol=1e-6)
+  with pytest.raises(ValueError, match="occupied_weight"):
+    train.TrainConfig(occupied_weight=0.0)
 
 
 def test_joint_training_lowers_loss_without_recompiling():
