@@ -45,6 +45,7 @@ import time
 import jax
 import jax.numpy as jnp
 import numpy as np
+from tqdm.auto import tqdm
 
 from jaxplore import explore
 from jaxplore.bench import common
@@ -59,7 +60,7 @@ POSE_KEYS = ("final_m", "final_deg", "mean_m", "mean_deg")
 
 def run_pipeline(env: LocoBotEnv, scenes, keys: jax.Array, choice: str, steps: int,
                  chunk: int, pose_reference: str = "global", pose_input: str = "local",
-                 pose_estimator: str = "checkpoint") -> dict:
+                 pose_estimator: str = "checkpoint", progress: bool = True) -> dict:
   """Rolls out B episodes with one mapping pipeline; returns per-episode metrics.
 
   Args:
@@ -74,6 +75,7 @@ def run_pipeline(env: LocoBotEnv, scenes, keys: jax.Array, choice: str, steps: i
       by the geometric choices, `explore.load_mapping`).
     pose_estimator: 'checkpoint' (its own) or 'scan-match' (the parameter-free scan matcher
       with the default `ScanMatchConfig` in its place, to compare mappers at equal pose).
+    progress: a tqdm bar over the compiled chunks (stderr).
 
   Returns:
     {'name', 'iou' [B], 'acc_m2' [B], 'as_m2' [B], 'pose_<k>' [B], 'odometry_<k>' [B]
@@ -98,7 +100,9 @@ def run_pipeline(env: LocoBotEnv, scenes, keys: jax.Array, choice: str, steps: i
   run = explore._chunk_fn(env, chunk, map_cfg, models["map_fn"], models["pose_fn"])
   run = jax.jit(jax.vmap(run, in_axes=(0, 0, None)), donate_argnums=0)
   outs, compile_s = [], None
-  for _ in range(-(-steps // chunk)):
+  n_chunks = -(-steps // chunk)
+  for _ in tqdm(range(n_chunks), desc=f"{choice if len(choice) < 24 else '...' + choice[-21:]}",
+                unit="chunk", leave=False, disable=not progress):
     k_run, k = jax.vmap(jax.random.split, out_axes=1)(k_run)
     carry, o = run(carry, k, params)
     o = jax.device_get({n: o[n] for n in ("pose", "odometry", "est_pose")})

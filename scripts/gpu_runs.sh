@@ -12,13 +12,20 @@
 # weights/), mapper_eval.csv/.log, table2.log, table2.tar (untar into runs/table2-gpu, then
 # `jaxplore evaluate captioner --rescore` each eval-*-nococo.json and scripts/table2.py).
 # The two jobs share the GPU: the mapper gets 35 % of its memory, the rest allocate on demand.
-# State: each piece is tested on CPU (tests/, scripts/table2_gpu.sh at tiny budgets); this
-# wrapper has not yet had a GPU to run on (benchmarks/README.md says what has been measured).
+# Carry the code as a snapshot with its commit (run from the snapshot's folder):
+#   git archive HEAD jaxplore configs scripts pyproject.toml | tar -x -C .snap
+#   git rev-parse --short HEAD > .snap/COMMIT
+# State: ran once on an H200 (commit 1caaa4f, MAPPER_SECONDS=300 T2_SECONDS=470): the mapper
+# trained and shipped (weights/mapper/), its eval here was cut by its timeout (rerun on CPU:
+# benchmarks/README.md), and Table 2 stopped after the views, CLIP and Tiny's training.
 set -uo pipefail
 # Where the package is on PYTHONPATH only (a device machine), `jaxplore` is the module.
 command -v jaxplore > /dev/null || { jaxplore() { python3 -m jaxplore.cli "$@"; }; export -f jaxplore; }
 : "${OUT:?set OUT to a results folder}"
 mkdir -p "$OUT"
+# The commit the manifests and CSVs name: the snapshot's (COMMIT, written next to the
+# `git archive` that carried the code), since a device checkout's own HEAD can be stale.
+[ -f COMMIT ] && export JAXPLORE_COMMIT=${JAXPLORE_COMMIT:-$(cat COMMIT)}
 export PYTHONUNBUFFERED=1 HF_HUB_OFFLINE=1 MUJOCO_GL=${MUJOCO_GL:-egl}
 MAPPER_SECONDS=${MAPPER_SECONDS:-300}; T2_SECONDS=${T2_SECONDS:-470}
 EVAL_UNTIL=$(( MAPPER_SECONDS + 85 + ${EVAL_SECONDS:-180} ))

@@ -9,8 +9,8 @@ import argparse
 import json
 import os
 import shutil
-import subprocess
 
+from jaxplore.bench import common as bench_common
 from jaxplore.train import checkpoint
 
 
@@ -49,7 +49,7 @@ def main():
     for line in f:
       row = json.loads(line)
       clip_val.update({k: v for k, v in row.items() if k.startswith("val/")})
-  commit = subprocess.check_output(["git", "rev-parse", "--short", "HEAD"], text=True).strip()
+  commit = bench_common.commit()
   manifest = dict(command=a.command, commit=commit, captioner_step=int(cap_step),
                   clip_step=int(clip_step), device="cpu (2 cores)", clip_val=clip_val,
                   captioner_eval=evals)

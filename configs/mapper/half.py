@@ -9,8 +9,8 @@ fusion, UNet decoder, L = 101 at 5 cm) with every channel count halved: 5.6M par
 instead of 22.6M, so the weights ship under 16 MB a file and `jaxplore explore` runs it on
 CPU (about 2.5 GFLOP a frame instead of 10). 64 robots on 64 small train apartments, 16-step
 rollouts = 16 Adam steps of 64 per rollout; a wall-clock budget (max_seconds) ends the run.
-The pose estimator is the scan-matching cost volume with a learned temperature (no CNN
-residual: see configs/mapper/cpu_small.py).
+The pose estimator is the scan-matching cost volume at its default temperature (no CNN
+residual: see configs/mapper/cpu_small.py; no learned temperature: see below).
 Measured time and result: weights/mapper/MANIFEST.json and benchmarks/README.md.
 """
 import os
@@ -32,4 +32,8 @@ def get_config() -> ml_collections.ConfigDict:
   c.max_to_keep = 2
   c.data.num_envs = 64
   c.mapper.width = 0.5
+  # Fixed temperature: learned here, on mapper-to-mapper local maps, it rose to 5.65 (from
+  # 0.5), and with it the deployed matcher (projection against the global map) ended
+  # 1000-step small episodes at 1.05 m instead of 0.44 m (benchmarks/README.md).
+  c.pose.scan_match.learn_temperature = False
   return c.lock()

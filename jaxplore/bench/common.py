@@ -20,12 +20,18 @@ PEAK_BF16 = (
 
 
 def commit() -> str:
-  """Short git hash of HEAD, or $JAXPLORE_COMMIT where the tree has no .git (device runs)."""
+  """$JAXPLORE_COMMIT if set, else the short git hash of HEAD, else 'unknown'.
+
+  The variable wins because device runs execute a `git archive` snapshot inside a checkout
+  whose own HEAD may be stale (weights/mapper/MANIFEST.json's commit_note).
+  """
+  if os.environ.get("JAXPLORE_COMMIT"):
+    return os.environ["JAXPLORE_COMMIT"]
   try:
     return subprocess.check_output(["git", "rev-parse", "--short", "HEAD"], text=True,
                                    stderr=subprocess.DEVNULL).strip()
   except Exception:
-    return os.environ.get("JAXPLORE_COMMIT", "unknown")
+    return "unknown"
 
 
 def fmt(x, spec: str) -> str:

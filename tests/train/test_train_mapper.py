@@ -158,3 +158,18 @@ def test_ship_mapper_keeps_only_parameters_and_loads(first_run, tmp_path):
   assert ckpt_lib.files_over_limit(out) == []
   over = ckpt_lib.files_over_limit(out, limit=100)   # the sidecar and data files are > 100 B
   assert over and all(" MB)" in x and x.startswith(out) for x in over)
+  # Re-shipping the shipped folder keeps its provenance; --pose-temperature replaces the
+  # learned scan-matching temperature and says so.
+  again = str(tmp_path / "weights-t")
+  ship.main(["--workdir", out, "--out", again, "--pose-temperature", "0.5"])
+  re_raw = ckpt_lib.Checkpointer(again).restore_raw()
+  np.testing.assert_allclose(re_raw["params/pose/log_temperature"], np.log(0.5), rtol=1e-6)
+  for k, x in re_raw.items():
+    if k != "params/pose/log_temperature":
+      np.testing.assert_array_equal(x, shipped[k])
+  re_manifest = json.load(open(f"{again}/MANIFEST.json"))
+  assert re_manifest["commit"] == "abc" and re_manifest["command"] == "test"
+  assert re_manifest["metrics"] == manifest["metrics"]
+  assert "set to 0.5" in re_manifest["notes"]["pose_temperature"]
+  with pytest.raises(SystemExit, match="must be > 0"):
+    ship.main(["--workdir", out, "--out", str(tmp_path / "bad"), "--pose-temperature", "0"])
