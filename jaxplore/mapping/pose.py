@@ -29,6 +29,7 @@ re-localises against the map instead of chaining frame-to-frame errors.
 Measured (scripts/eval_mapper.py and the same rollouts offline; projection maps of the true
 depth, L = 101, small/val, 1000-step episodes, no learning), final error vs raw odometry:
   global reference, 4 eval_mapper episodes:  0.44 m / 4.8 deg vs 1.54 m / 7.8 deg;
+  global reference, eval_mapper episodes 0..15: 0.30 m / 3.4 deg vs 1.30 m / 9.3 deg;
   global reference, 16 other episodes:       0.22 m / 3.0 deg vs 0.87 m / 8.9 deg;
   previous (l_{t-1}), 4 eval_mapper episodes: 1.16 m / 5.0 deg (on 4 others it is worse
                                               than odometry: per-step biases add up).
@@ -103,6 +104,11 @@ class ScanMatchConfig:
   prior_xy_m: float = 0.01           # std of the residual's x and y, metres
   prior_yaw_deg: float = 0.5         # std of the residual's yaw, degrees
   min_obstacle_cells: float = 10.0   # overlap obstacle cells at which g = 1/2
+  # std (cells) of a Gaussian blur of both obstacle channels before scoring; 0 = off.
+  # Measured (projection maps, small/val 0..15, 1000 steps): 0.7 halves the frame-to-frame
+  # yaw error of single matches (0.3 vs 0.6-0.9 deg rms) but ends episodes worse against
+  # the global map, 5.6 deg / 0.31 m mean final error vs 3.4 deg / 0.30 m unblurred.
+  smooth_cells: float = 0.0
 
   def __post_init__(self):
     if self.search not in ("joint", "separable"):
@@ -115,7 +121,7 @@ class ScanMatchConfig:
                  "prior_yaw_deg"):
       if not getattr(self, name) > 0:
         raise ValueError(f"ScanMatchConfig.{name}={getattr(self, name)} must be > 0")
-    for name in ("yaw_range_deg", "shift_range_cells", "min_obstacle_cells"):
+    for name in ("yaw_range_deg", "shift_range_cells", "min_obstacle_cells", "smooth_cells"):
       if not getattr(self, name) >= 0:
         raise ValueError(f"ScanMatchConfig.{name}={getattr(self, name)} must be >= 0")
 
@@ -200,6 +206,21 @@ def _shift_costs(ref: jax.Array, cost, shifts: np.ndarray) -> jax.Array:
                    axis=-1)
 
 
+def _gaussian_blur(x: jax.Array, sigma_cells: float) -> jax.Array:
+  """Separable Gaussian blur of [..., L, L] maps (std sigma_cells, radius ceil(2.5 sigma),
+  zero outside the map); sigma 0 returns x."""
+  if sigma_cells <= 0:
+    return x
+  r = int(math.ceil(2.5 * sigma_cells))
+  k = np.exp(-0.5 * (np.arange(-r, r + 1) / sigma_cells) ** 2)
+  k = jnp.asarray(k / k.sum(), x.dtype)
+  pad = [(0, 0)] * (x.ndim - 2)
+  xp = jnp.pad(x, pad + [(r, r), (0, 0)])
+  x = sum(k[i] * xp[..., i:i + x.shape[-2], :] for i in range(2 * r + 1))
+  xp = jnp.pad(x, pad + [(0, 0), (r, r)])
+  return sum(k[i] * xp[..., i:i + x.shape[-1]] for i in range(2 * r + 1))
+
+
 def _log_posterior(cost: jax.Array, log_prior: jax.Array, weight: jax.Array,
                    temperature: jax.Array) -> jax.Array:
   """log-softmax of -weight (cost - min cost) / temperature + log_prior (same shape)."""
@@ -250,6 +271,9 @@ def scan_match(reference: jax.Array, local: jax.Array, sensor_delta: jax.Array,
   prior_xy = -0.5 * jnp.sum(offsets ** 2, axis=-1) / cfg.prior_xy_m ** 2
   reference = reference.astype(jnp.float32)
   b = local[..., 0].astype(jnp.float32)
+  if cfg.smooth_cells > 0:
+    reference = reference.at[..., 0].set(_gaussian_blur(reference[..., 0], cfg.smooth_cells))
+    b = _gaussian_blur(b, cfg.smooth_cells)
   seen = local[..., 1].astype(jnp.float32)
   sensor_delta = sensor_delta.astype(jnp.float32)
   warp = jax.vmap(warp_local_to_frame, in_axes=(None, 0, None))

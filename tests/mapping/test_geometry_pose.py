@@ -132,6 +132,42 @@ def test_scan_matching_recovers_a_known_residual():
     np.testing.assert_allclose(direct, run(params, prev, cur, sensor), atol=1e-6)
 
 
+def test_obstacle_blur_matches_scipy_and_keeps_the_residual():
+  # The blur is scipy's Gaussian filter (zero outside the map, radius ceil(2.5 sigma)) on
+  # the obstacle channel; matching blurred maps still recovers the residual of the test
+  # above, and a featureless pair still gives the sensor delta.
+  from scipy import ndimage
+  x = np.random.default_rng(3).random((2, 17, 17)).astype(np.float32)
+  for sigma in (0.5, 0.7, 1.5):
+    want = np.stack([ndimage.gaussian_filter(m, sigma, mode="constant",
+                                             radius=math.ceil(2.5 * sigma)) for m in x])
+    np.testing.assert_allclose(pose._gaussian_blur(jnp.asarray(x), sigma), want, atol=1e-6)
+  np.testing.assert_array_equal(pose._gaussian_blur(jnp.asarray(x), 0.0), x)
+
+  size, cell = 41, 0.05
+  local = projection.LocalMapConfig(size=size)
+  rng = np.random.default_rng(0)
+  obstacle = (rng.random((size, size)) < 0.08).astype(np.float32)
+  prev = jnp.asarray(np.stack([obstacle, np.ones_like(obstacle)], -1))
+  sensor = jnp.array([0.25, 0.0, 0.0])
+  true = sensor + jnp.array([0.04, -0.03, math.radians(0.6)])
+  cur = registration.warp_local_to_frame(prev, true, local)
+  sm = pose.ScanMatchConfig(shift_range_cells=1.5, prior_xy_m=0.1, prior_yaw_deg=5.0,
+                            smooth_cells=0.7)
+  err = np.abs(np.asarray((pose.scan_match_delta(prev, cur, sensor, sm, local) - true)
+                          / jnp.array([cell, cell, math.radians(1.0)])))
+  assert err[0] < 0.25 and err[1] < 0.25 and err[2] < 0.25, err
+  empty = jnp.zeros((size, size, 2)).at[..., 1].set(1.0)
+  np.testing.assert_allclose(pose.scan_match_delta(empty, empty, sensor, sm, local), sensor,
+                             atol=1e-7)
+  try:
+    pose.ScanMatchConfig(smooth_cells=-1.0)
+  except ValueError as e:
+    assert "smooth_cells" in str(e)
+  else:
+    raise AssertionError("negative smooth_cells accepted")
+
+
 def test_scan_match_is_differentiable_in_the_temperature():
   local = projection.LocalMapConfig(size=21)
   rng = np.random.default_rng(2)
