@@ -2,10 +2,10 @@
 
 Modes (each row one batch size B):
   geometric  depth projection + raw-odometry pose + registration (`navigator_maps.map_step`
-             without weights): the classical pipeline `jaxplore explore` runs by default;
+             without weights): the classical pipeline (`jaxplore explore --mapper-checkpoint none`);
   scan-match depth projection + the parameter-free scan-matching pose estimator
              (`pose.scan_match_delta`, default `ScanMatchConfig`, against the global map) +
-             registration: what `jaxplore explore` runs without weights/mapper/;
+             registration (`--mapper-checkpoint scan-match`; the shipped mapper's pose estimator);
   neural     mapper + pose estimator + registration (randomly initialised weights of the
              shipped architecture at `--width`; speed does not depend on the values);
   train      `mapping.train.make_train_step` (mapper + pose estimator, forward + backward +
