@@ -6,11 +6,13 @@
 #           scripts/eval_mapper.py on small/val. (How weights/mapper/ was made.)
 #   bench   `jaxplore bench mapper` of the shipped configuration (width 0.5, bf16: the scan
 #           matcher, the neural pipeline, the train step) and `jaxplore bench captioner` of
-#           Small and Base (bf16: train, greedy, beam 3), rows to $OUT/*.csv. About 4 min.
+#           Small and Base (bf16: train, greedy, beam 3), rows to $OUT/*.csv (estimated
+#           4 min: not yet run on a GPU).
 #   table2  scripts/table2_gpu.sh (views, CLIP, the captioners in MODELS, --no-coco
-#           decoding), its results packed for --rescore where Java is. Views + CLIP take
-#           about 5 min, Small about 3, Base about 5: split MODELS over two calls on a warm
-#           machine (ROOT and DATA are under the checkout, which a warm machine keeps).
+#           decoding), its results packed for --rescore where Java is. Estimates from the
+#           H200 run's rates: views + CLIP about 5 min, Small about 3, Base (not yet run)
+#           about 5: split MODELS over two calls on a warm machine (ROOT and DATA are under
+#           the checkout, which a warm machine keeps).
 #
 #   OUT=/path/to/results STAGES="bench" bash scripts/gpu_runs.sh
 #   OUT=... STAGES="table2" MODELS="clip-small" T2_SECONDS=540 bash scripts/gpu_runs.sh
@@ -21,7 +23,7 @@
 # `jaxplore evaluate captioner --rescore` each eval-*-nococo.json and scripts/table2.py).
 # With "mapper" and another stage the jobs share the GPU: the mapper gets 35 % of its memory.
 # Run it from the checkout's root with JAXPLORE_COMMIT=<the commit here> (a device copy's
-# git HEAD can be stale; a COMMIT file beside the script's folder is read if present).
+# git HEAD can be stale; a COMMIT file in the folder it runs from is read if present).
 # On a device machine, carry MuJoCo as wheels (../shared/device/README.md); to stay under
 # the 64 MiB a call carries, leave out mujoco_studio*, pyopengl and glfw (`import mujoco`
 # loads its renderer in try blocks). A CPU smoke run of every stage, in minutes:
@@ -68,8 +70,7 @@ if has bench; then
     jaxplore bench mapper --batch "$BM" --steps 10 --dtype bfloat16 --width 0.5 \
         --modes scan-match,neural --csv "$OUT/bench_mapper.csv"
     jaxplore bench mapper --batch "${BENCH_TRAIN_BATCH:-256}" --steps 5 --dtype bfloat16 \
-        --width 0.5 --modes train \
-        --csv "$OUT/bench_mapper.csv"
+        --width 0.5 --modes train --csv "$OUT/bench_mapper.csv"
     for size in small base; do
       jaxplore bench captioner --size $size --dtype bfloat16 --batch "$BC" \
           --modes train,greedy --steps 5 --csv "$OUT/bench_captioner.csv"

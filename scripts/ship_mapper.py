@@ -51,6 +51,11 @@ def main(argv=None):
   p.add_argument("--pose-temperature", type=float, default=None,
                  help="replace the learned scan-matching temperature by this value")
   a = p.parse_args(argv)
+  if os.path.realpath(a.out) == os.path.realpath(a.workdir):
+    # --out is emptied before it is written: in place, a failed write would lose the weights.
+    raise SystemExit(f"--out {a.out} is --workdir: write to another folder, then move it")
+  if a.pose_temperature is not None and not a.pose_temperature > 0:
+    raise SystemExit(f"--pose-temperature {a.pose_temperature}: must be > 0")
   shipped = {}
   if os.path.exists(os.path.join(a.workdir, "MANIFEST.json")):
     with open(os.path.join(a.workdir, "MANIFEST.json")) as f:
@@ -73,8 +78,6 @@ def main(argv=None):
     if key not in params:
       raise SystemExit(f"--pose-temperature: {a.workdir} has no {key} (not a scan-matching "
                        "pose estimator with a learned temperature)")
-    if not a.pose_temperature > 0:
-      raise SystemExit(f"--pose-temperature {a.pose_temperature}: must be > 0")
     learned = float(np.exp(np.asarray(params[key])))
     params[key] = np.asarray(np.log(a.pose_temperature), np.asarray(params[key]).dtype)
     notes["pose_temperature"] = (f"set to {a.pose_temperature:g} by ship_mapper.py "

@@ -105,9 +105,10 @@ class ScanMatchConfig:
   prior_yaw_deg: float = 0.5         # std of the residual's yaw, degrees
   min_obstacle_cells: float = 10.0   # overlap obstacle cells at which g = 1/2
   # std (cells) of a Gaussian blur of both obstacle channels before scoring; 0 = off.
-  # Measured (projection maps, small/val 0..15, 1000 steps): 0.7 halves the frame-to-frame
-  # yaw error of single matches (0.3 vs 0.6-0.9 deg rms) but ends episodes worse against
-  # the global map, 5.6 deg / 0.31 m mean final error vs 3.4 deg / 0.30 m unblurred.
+  # Measured: on 24 true-depth pairs (3 small/val apartments, 10 deg turns and 25 cm moves,
+  # sensor yaw off by -1/0/+1 deg, weak prior) 0.7 cuts a single match's yaw error from
+  # 0.4-1.2 to 0.2-0.4 deg rms, but over small/val 0..15 (1000 steps, against the global
+  # map) it ends worse: 5.6 deg / 0.31 m mean final error vs 3.4 deg / 0.30 m unblurred.
   smooth_cells: float = 0.0
 
   def __post_init__(self):

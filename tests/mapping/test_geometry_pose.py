@@ -4,6 +4,7 @@ import math
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 from flax import nnx
 
 from jaxplore.mapping import geometry, pose, projection, registration
@@ -102,6 +103,12 @@ def test_featureless_pair_returns_sensor_delta():
                                  err_msg=search)
 
 
+def _random_obstacle_map(size: int) -> jax.Array:
+  """[size, size, 2]: ~8 % random obstacle cells, everything explored."""
+  obstacle = (np.random.default_rng(0).random((size, size)) < 0.08).astype(np.float32)
+  return jnp.asarray(np.stack([obstacle, np.ones_like(obstacle)], -1))
+
+
 def test_scan_matching_recovers_a_known_residual():
   # A random-ish obstacle map and the same map seen after the sensor delta plus a residual
   # of 1.3 cells (at 30 degrees) and 0.7 degrees, off the hypothesis grid: the untrained
@@ -111,9 +118,7 @@ def test_scan_matching_recovers_a_known_residual():
   # sensor's 0.2-cell noise.
   size, cell = 41, 0.05
   local = projection.LocalMapConfig(size=size)
-  rng = np.random.default_rng(0)
-  obstacle = (rng.random((size, size)) < 0.08).astype(np.float32)
-  prev = jnp.asarray(np.stack([obstacle, np.ones_like(obstacle)], -1))
+  prev = _random_obstacle_map(size)
   sensor = jnp.array([0.25, 0.0, 0.0])
   residual = jnp.array([1.3 * cell * math.cos(math.pi / 6), 1.3 * cell * math.sin(math.pi / 6),
                         math.radians(0.7)])
@@ -146,9 +151,7 @@ def test_obstacle_blur_matches_scipy_and_keeps_the_residual():
 
   size, cell = 41, 0.05
   local = projection.LocalMapConfig(size=size)
-  rng = np.random.default_rng(0)
-  obstacle = (rng.random((size, size)) < 0.08).astype(np.float32)
-  prev = jnp.asarray(np.stack([obstacle, np.ones_like(obstacle)], -1))
+  prev = _random_obstacle_map(size)
   sensor = jnp.array([0.25, 0.0, 0.0])
   true = sensor + jnp.array([0.04, -0.03, math.radians(0.6)])
   cur = registration.warp_local_to_frame(prev, true, local)
@@ -160,12 +163,8 @@ def test_obstacle_blur_matches_scipy_and_keeps_the_residual():
   empty = jnp.zeros((size, size, 2)).at[..., 1].set(1.0)
   np.testing.assert_allclose(pose.scan_match_delta(empty, empty, sensor, sm, local), sensor,
                              atol=1e-7)
-  try:
+  with pytest.raises(ValueError, match="smooth_cells"):
     pose.ScanMatchConfig(smooth_cells=-1.0)
-  except ValueError as e:
-    assert "smooth_cells" in str(e)
-  else:
-    raise AssertionError("negative smooth_cells accepted")
 
 
 def test_scan_match_is_differentiable_in_the_temperature():

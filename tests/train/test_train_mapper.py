@@ -173,3 +173,7 @@ def test_ship_mapper_keeps_only_parameters_and_loads(first_run, tmp_path):
   assert "set to 0.5" in re_manifest["notes"]["pose_temperature"]
   with pytest.raises(SystemExit, match="must be > 0"):
     ship.main(["--workdir", out, "--out", str(tmp_path / "bad"), "--pose-temperature", "0"])
+  with pytest.raises(SystemExit, match="is --workdir"):
+    ship.main(["--workdir", out, "--out", out + "/", "--pose-temperature", "0.5"])
+  np.testing.assert_array_equal(ckpt_lib.Checkpointer(out).restore_raw()[
+      "params/pose/log_temperature"], shipped["params/pose/log_temperature"])
