@@ -15,6 +15,7 @@
 #           the checkout, which a warm machine keeps).
 #
 #   OUT=/path/to/results STAGES="bench" bash scripts/gpu_runs.sh
+#   (a short device budget: BENCH_BATCH=256,1024 BENCH_CAPTIONER_SIZES="" for the mapper only)
 #   OUT=... STAGES="table2" MODELS="clip-small" T2_SECONDS=540 bash scripts/gpu_runs.sh
 #
 # Results in $OUT: mapper.log, mapper_metrics.jsonl, mapper.tar.* (cat them, untar into
@@ -33,7 +34,8 @@
 #   bash scripts/gpu_runs.sh
 # State: "mapper" + "table2" ran once on an H200 (commit 1caaa4f, MAPPER_SECONDS=300
 # T2_SECONDS=470): the mapper trained and shipped (weights/mapper/), and Table 2 stopped
-# after the views, CLIP, Tiny and Region-tiny. "bench" has not run on a GPU yet.
+# after the views, CLIP, Tiny and Region-tiny. "bench" has not run on a GPU yet: on
+# 2026-12-15 four calls had their machine taken back mid-start and eleven found none.
 set -uo pipefail
 # Where the package is on PYTHONPATH only (a device machine), `jaxplore` is the module.
 command -v jaxplore > /dev/null || { jaxplore() { python3 -m jaxplore.cli "$@"; }; export -f jaxplore; }
@@ -71,7 +73,7 @@ if has bench; then
         --modes scan-match,neural --csv "$OUT/bench_mapper.csv"
     jaxplore bench mapper --batch "${BENCH_TRAIN_BATCH:-256}" --steps 5 --dtype bfloat16 \
         --width 0.5 --modes train --csv "$OUT/bench_mapper.csv"
-    for size in small base; do
+    for size in ${BENCH_CAPTIONER_SIZES-small base}; do
       jaxplore bench captioner --size $size --dtype bfloat16 --batch "$BC" \
           --modes train,greedy --steps 5 --csv "$OUT/bench_captioner.csv"
       jaxplore bench captioner --size $size --dtype bfloat16 --modes beam --steps 3 \
