@@ -35,7 +35,8 @@
 # State: "mapper" + "table2" ran once on an H200 (commit 1caaa4f, MAPPER_SECONDS=300
 # T2_SECONDS=470): the mapper trained and shipped (weights/mapper/), and Table 2 stopped
 # after the views, CLIP, Tiny and Region-tiny. "bench" has not run on a GPU yet: on
-# 2026-12-15 four calls had their machine taken back mid-start and eleven found none.
+# 2026-12-15 four calls had their machine taken back before
+# their command ended and ten found none, so the budget ran out.
 set -uo pipefail
 # Where the package is on PYTHONPATH only (a device machine), `jaxplore` is the module.
 command -v jaxplore > /dev/null || { jaxplore() { python3 -m jaxplore.cli "$@"; }; export -f jaxplore; }

@@ -29,7 +29,7 @@ re-localises against the map instead of chaining frame-to-frame errors.
 Measured (scripts/eval_mapper.py and the same rollouts offline; projection maps of the true
 depth, L = 101, small/val, 1000-step episodes, no learning), final error vs raw odometry:
   global reference, 4 eval_mapper episodes:  0.44 m / 4.8 deg vs 1.54 m / 7.8 deg;
-  global reference, eval_mapper episodes 0..15: 0.30 m / 3.4 deg vs 1.30 m / 9.3 deg;
+  global reference, eval_mapper episodes 0..15: 0.29 m / 3.4 deg vs 1.30 m / 9.3 deg;
   global reference, 16 other episodes:       0.22 m / 3.0 deg vs 0.87 m / 8.9 deg;
   previous (l_{t-1}), 4 eval_mapper episodes: 1.16 m / 5.0 deg (on 4 others it is worse
                                               than odometry: per-step biases add up).
@@ -108,7 +108,7 @@ class ScanMatchConfig:
   # Measured: on 24 true-depth pairs (3 small/val apartments, 10 deg turns and 25 cm moves,
   # sensor yaw off by -1/0/+1 deg, weak prior) 0.7 cuts a single match's yaw error from
   # 0.4-1.2 to 0.2-0.4 deg rms, but over small/val 0..15 (1000 steps, against the global
-  # map) it ends worse: 5.6 deg / 0.31 m mean final error vs 3.4 deg / 0.30 m unblurred.
+  # map) it ends worse: 5.6 deg / 0.31 m mean final error vs 3.4 deg / 0.29 m unblurred.
   smooth_cells: float = 0.0
 
   def __post_init__(self):
