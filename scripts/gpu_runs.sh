@@ -34,11 +34,9 @@
 #   bash scripts/gpu_runs.sh
 # State: "mapper" + "table2" ran once on an H200 (commit 1caaa4f, MAPPER_SECONDS=300
 # T2_SECONDS=470): the mapper trained and shipped (weights/mapper/), and Table 2 stopped
-# after the views, CLIP, Tiny and Region-tiny. "bench" has not run on a GPU yet: on
-# 2026-12-15 four calls had their machine taken back before
-# their command ended and ten found none, so the budget ran out; in the next session
-# (same day) none of 15 calls got a machine: 11 start attempts failed (H100 and H200), 4
-# were refused while a recent failure held that kind back; 1,411 s spent over 2.5 hours.
+# after the views, CLIP, Tiny and Region-tiny. "bench" has not run on a GPU yet: in two
+# sessions on 2026-12-15 no call got a machine that finished its command (4 taken back
+# mid-call, 21 starts failed, 4 refused while a recent failure held that kind back).
 set -uo pipefail
 # Where the package is on PYTHONPATH only (a device machine), `jaxplore` is the module.
 command -v jaxplore > /dev/null || { jaxplore() { python3 -m jaxplore.cli "$@"; }; export -f jaxplore; }
