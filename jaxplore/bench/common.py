@@ -95,16 +95,34 @@ def xla_flops(lowered) -> float | None:
   Counted on the lowered, not the compiled, module: the GPU backend turns convolutions and
   matmuls into cuDNN / cuBLAS custom calls that its cost analysis does not count (an H100
   row of the paper-size mapper read 0.1 GFLOP/frame compiled, 10.1 lowered; CPU agrees with
-  the lowered count within 0.1 %). The lowered count is the same on every backend.
+  the lowered count within 0.1 %). The lowered count is the same on every backend. Where the
+  backend has no lowered cost analysis (CUDA through the PJRT plugin, jax 0.11 on an H100:
+  `Lowered.cost_analysis()` is None), the lowered HLO is counted by the CPU client's HLO
+  cost analysis, the same count CPU gives.
   """
   try:
     cost = lowered.cost_analysis()
-  except Exception:  # some backends do not implement it: report null, never a guess
-    return None
+  except Exception:  # some backends do not implement it: try the CPU count below
+    cost = None
   if isinstance(cost, (list, tuple)):
     cost = cost[0] if cost else None
+  if not cost or cost.get("flops") is None:
+    cost = _cpu_hlo_cost(lowered)
   f = (cost or {}).get("flops")
   return float(f) if f is not None and f >= 0 else None
+
+
+def _cpu_hlo_cost(lowered) -> dict | None:
+  """The CPU client's HLO cost analysis of a lowered module (None where it can't be had:
+  no CPU backend, e.g. JAX_PLATFORMS=cuda; then MFU is reported null, never guessed)."""
+  try:
+    import jax
+    from jax._src.lib import _jax  # the analysis Lowered.cost_analysis itself calls
+    cpu_client = jax.local_devices(backend="cpu")[0].client
+    return _jax.hlo_module_cost_analysis(
+        cpu_client, lowered.compiler_ir("hlo").as_hlo_module())
+  except Exception:
+    return None
 
 
 def mfu(achieved_flops_per_s: float | None, device_kind: str, dtype: str):
