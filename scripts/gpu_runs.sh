@@ -6,8 +6,9 @@
 #           scripts/eval_mapper.py on small/val. (How weights/mapper/ was made.)
 #   bench   `jaxplore bench mapper` of the shipped configuration (width 0.5, bf16: the scan
 #           matcher, the neural pipeline, the train step) and `jaxplore bench captioner` of
-#           Small and Base (bf16: train, greedy, beam 3), rows to $OUT/*.csv (estimated
-#           4 min: not yet run on a GPU).
+#           Small and Base (bf16: train, greedy, beam 3), rows to $OUT/*.csv (measured on
+#           an H100, 167e93b: the mapper part about 3 min, Small 3 min; Base needs more than
+#           the 4 min a call had left: give it a call of its own).
 #   table2  scripts/table2_gpu.sh (views, CLIP, the captioners in MODELS, --no-coco
 #           decoding), its results packed for --rescore where Java is. Estimates from the
 #           H200 run's rates: views + CLIP about 5 min, Small about 3, Base (not yet run)
@@ -34,9 +35,9 @@
 #   bash scripts/gpu_runs.sh
 # State: "mapper" + "table2" ran once on an H200 (commit 1caaa4f, MAPPER_SECONDS=300
 # T2_SECONDS=470): the mapper trained and shipped (weights/mapper/), and Table 2 stopped
-# after the views, CLIP, Tiny and Region-tiny. "bench" has not run on a GPU yet: in two
-# sessions on 2026-12-15 no call got a machine that finished its command (4 taken back
-# mid-call, 21 starts failed, 4 refused while a recent failure held that kind back).
+# after the views, CLIP, Tiny and Region-tiny. "bench" ran on an H100 at c510311 and 167e93b
+# (the mapper, Small; Base's training step at B=256 only): benchmarks/results/. Still to
+# run: Base decoding, and "table2" with MODELS=clip-small, then clip-base.
 set -uo pipefail
 # Where the package is on PYTHONPATH only (a device machine), `jaxplore` is the module.
 command -v jaxplore > /dev/null || { jaxplore() { python3 -m jaxplore.cli "$@"; }; export -f jaxplore; }
