@@ -188,7 +188,8 @@ def main(argv=None):
   bm.add_argument("--steps", type=int, default=20, help="timed steps per measurement")
   bm.add_argument("--width", type=float, default=1.0, help="model channel multiplier")
   bm.add_argument("--modes", default="geometric,scan-match,neural,train",
-                  help="comma-separated subset of geometric,scan-match,neural,train")
+                  help="comma-separated subset of geometric,scan-match,neural,train and "
+                  "neural-cnn,train-cnn (the pose estimator without scan matching)")
   bm.add_argument("--dtype", default="float32", choices=["float32", "bfloat16"],
                   help="mapper / pose compute dtype")
   bm.add_argument("--csv", default=None, help="append rows to this CSV")

@@ -5,7 +5,8 @@
 #           scripts/ship_mapper.py (parameters only, split for transfer) and
 #           scripts/eval_mapper.py on small/val. (How weights/mapper/ was made.)
 #   bench   `jaxplore bench mapper` of the shipped configuration (width 0.5, bf16: the scan
-#           matcher, the neural pipeline, the train step) and `jaxplore bench captioner` of
+#           matcher, the neural pipeline, the train step, and the last two without the
+#           scan matcher: what it costs on the GPU) and `jaxplore bench captioner` of
 #           Small and Base (bf16: train, greedy, beam 3), rows to $OUT/*.csv (measured on
 #           an H100, 167e93b: the mapper part about 3 min, Small 3 min; Base needs more than
 #           the 4 min a call had left: give it a call of its own).
@@ -72,9 +73,9 @@ if has bench; then
   {
     nvidia-smi --query-gpu=name --format=csv,noheader 2>/dev/null || true
     jaxplore bench mapper --batch "$BM" --steps 10 --dtype bfloat16 --width 0.5 \
-        --modes scan-match,neural --csv "$OUT/bench_mapper.csv"
+        --modes scan-match,neural,neural-cnn --csv "$OUT/bench_mapper.csv"
     jaxplore bench mapper --batch "${BENCH_TRAIN_BATCH:-256}" --steps 5 --dtype bfloat16 \
-        --width 0.5 --modes train --csv "$OUT/bench_mapper.csv"
+        --width 0.5 --modes train,train-cnn --csv "$OUT/bench_mapper.csv"
     for size in ${BENCH_CAPTIONER_SIZES-small base}; do
       jaxplore bench captioner --size $size --dtype bfloat16 --batch "$BC" \
           --modes train,greedy --steps 5 --csv "$OUT/bench_captioner.csv"

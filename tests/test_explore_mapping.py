@@ -46,9 +46,10 @@ def test_bench_mapper_runs_on_cpu(tmp_path):
   from jaxplore.bench import mapper as bench
   csv_path = str(tmp_path / "b.csv")
   rows = bench.main(argparse.Namespace(batch="1", steps=1, width=0.125,
-                                       modes="geometric,scan-match,neural,train", dtype="float32",
-                                       csv=csv_path, json=False))
-  assert [r["mode"] for r in rows] == ["geometric", "scan-match", "neural", "train"]
+                                       modes="geometric,scan-match,neural,train,neural-cnn,"
+                                       "train-cnn", dtype="float32", csv=csv_path, json=False))
+  assert [r["mode"] for r in rows] == ["geometric", "scan-match", "neural", "train",
+                                       "neural-cnn", "train-cnn"]
   for r in rows:
     assert math.isfinite(r["frames_per_s"]) and r["frames_per_s"] > 0
     assert math.isfinite(r["compile_s"])
@@ -58,7 +59,10 @@ def test_bench_mapper_runs_on_cpu(tmp_path):
   geometric, scan, neural = (rows[i]["flops_per_frame"] for i in range(3))
   assert scan is None or scan > geometric          # the cost volume is extra work
   assert neural is None or neural > geometric
-  assert open(csv_path).read().count("\n") == 5
+  neural_cnn, train, train_cnn = (rows[i]["flops_per_frame"] for i in (4, 3, 5))
+  if neural is not None:  # without the cost volume the same pipelines count fewer FLOPs
+    assert neural_cnn < neural and train_cnn < train
+  assert open(csv_path).read().count("\n") == 7
   assert bench.peak_flops("NVIDIA H100 80GB HBM3") == 989e12
   assert bench.peak_flops("NVIDIA H200") == 989e12
   assert bench.peak_flops("cpu") is None

@@ -10,6 +10,10 @@ Modes (each row one batch size B):
              shipped architecture at `--width`; speed does not depend on the values);
   train      `mapping.train.make_train_step` (mapper + pose estimator, forward + backward +
              Adam), B samples per step.
+  neural-cnn, train-cnn
+             the same with the pose estimator's CNN alone on the sensor delta
+             (`PoseConfig(scan_match=None)`, the pose estimator before the scan matcher):
+             what the scan-matching cost volume costs inside the neural pipeline.
 Inference runs `--steps` steps of the vmapped `map_step` in ONE jitted `lax.scan`; training
 runs `--steps` calls of the jitted, donated train step. Compilation is timed apart, one
 warm-up run follows, then the timed run ends in `block_until_ready`.
@@ -39,7 +43,7 @@ from jaxplore.mapping import pose as pose_lib
 from jaxplore.mapping import registration
 from jaxplore.mapping import train as train_lib
 
-MODES = ("geometric", "scan-match", "neural", "train")
+MODES = ("geometric", "scan-match", "neural", "train", "neural-cnn", "train-cnn")
 
 # The peak table and XLA's FLOP count are shared with the other benches (bench.common).
 PEAK_BF16 = common.PEAK_BF16
@@ -80,9 +84,10 @@ def _tile(x: jax.Array, b: int) -> jax.Array:
   return jnp.broadcast_to(x, (b,) + x.shape)
 
 
-def _models(width: float, dtype: str, key):
+def _models(width: float, dtype: str, key, scan_match: bool = True):
   mcfg = mapper_lib.MapperConfig(width=width, dtype=dtype)
-  pcfg = pose_lib.PoseConfig(width=width, dtype=dtype)
+  pcfg = pose_lib.PoseConfig(width=width, dtype=dtype,
+                             scan_match=pose_lib.ScanMatchConfig() if scan_match else None)
   return train_lib.create(key, mcfg, pcfg)
 
 
@@ -101,7 +106,7 @@ def measure_inference(mode: str, batch: int, steps: int, width: float, dtype: st
   """One row: frames/s of `steps` vmapped map_steps in one jitted scan at batch `batch`."""
   cfg = navigator_maps.NavMapConfig()
   map_fn = pose_fn = None
-  if mode == "neural":
+  if mode in ("neural", "neural-cnn"):
     map_fn, pose_fn = train_lib.make_apply(models)
   elif mode == "scan-match":
     pose_fn = pose_lib.scan_match_pose_fn(cfg.local)
@@ -145,7 +150,7 @@ def measure_inference(mode: str, batch: int, steps: int, width: float, dtype: st
 
 
 def measure_train(batch: int, steps: int, width: float, dtype: str, obs: dict,
-                  models, state) -> dict:
+                  models, state, mode: str = "train") -> dict:
   """One row: samples/s of the jitted mapper + pose train step at batch `batch`.
 
   `state` (train_lib.TrainState) is copied first: the step donates its input.
@@ -174,7 +179,7 @@ def measure_train(batch: int, steps: int, width: float, dtype: str, obs: dict,
   sec = (time.perf_counter() - t) / steps
   if not math.isfinite(float(m["loss"])):
     raise FloatingPointError(f"train step at batch {batch}: non-finite loss {m['loss']}")
-  return _row("train", batch, steps, width, dtype, sec, compile_s, flops, None)
+  return _row(mode, batch, steps, width, dtype, sec, compile_s, flops, None)
 
 
 def _row(mode, batch, steps, width, dtype, sec_per_step, compile_s, flops, map_bytes) -> dict:
@@ -203,24 +208,30 @@ def main(a) -> list[dict]:
     raise ValueError(f"--modes: unknown {bad}; choose from {','.join(MODES)}")
   dtype = getattr(a, "dtype", "float32")
   obs = _observation(navigator_maps.NavMapConfig().camera)
-  models = state = None
-  if "neural" in modes or "train" in modes:  # built once (init compiles are not free on CPU)
-    models, state = _models(a.width, dtype, jax.random.key(0))
+  built = {}  # scan_match -> (models, state), built once (init compiles are not free on CPU)
+  def models_for(mode):
+    scan_match = not mode.endswith("-cnn")
+    if scan_match not in built:
+      built[scan_match] = _models(a.width, dtype, jax.random.key(0), scan_match)
+    return built[scan_match]
+
   def measure(mode, b):
-    if mode == "train":
-      return measure_train(b, a.steps, a.width, dtype, obs, models, state)
-    return measure_inference(mode, b, a.steps, a.width, dtype, obs, models,
-                             None if state is None else state.params)
+    if mode in ("geometric", "scan-match"):
+      return measure_inference(mode, b, a.steps, a.width, dtype, obs)
+    models, state = models_for(mode)
+    if mode.startswith("train"):
+      return measure_train(b, a.steps, a.width, dtype, obs, models, state, mode)
+    return measure_inference(mode, b, a.steps, a.width, dtype, obs, models, state.params)
 
   def line(r):
     gf = None if r["flops_per_frame"] is None else r["flops_per_frame"] / 1e9
     tf = None if r["achieved_flops_per_s"] is None else r["achieved_flops_per_s"] / 1e12
-    return (f"{r['mode']:>9} {r['batch']:>5} {r['frames_per_s']:>12,.1f} {r['step_ms']:>9.2f} "
+    return (f"{r['mode']:>10} {r['batch']:>5} {r['frames_per_s']:>12,.1f} {r['step_ms']:>9.2f} "
             f"{r['compile_s']:>9.1f} {common.fmt(gf, '11.3f')} {common.fmt(tf, '8.3f')} "
             f"{common.fmt(r['mfu'], '7.2%')}")
 
   rows = common.sweep(modes, batches, measure, line,
-                      f"{'mode':>9} {'B':>5} {'frames/s':>12} {'ms/step':>9} {'compile s':>9} "
+                      f"{'mode':>10} {'B':>5} {'frames/s':>12} {'ms/step':>9} {'compile s':>9} "
                       f"{'GFLOP/frame':>11} {'TFLOP/s':>8} {'MFU':>7}")
   command = "jaxplore bench mapper " + " ".join(
       f"--{k}={getattr(a, k)}" for k in ("batch", "steps", "width", "modes", "dtype")
