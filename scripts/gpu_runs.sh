@@ -8,8 +8,9 @@
 #           matcher, the neural pipeline, the train step, and the last two without the
 #           scan matcher: what it costs on the GPU) and `jaxplore bench captioner` of
 #           Small and Base (bf16: train, greedy, beam 3), rows to $OUT/*.csv (measured on
-#           an H100, 167e93b: the mapper part about 3 min, Small 3 min; Base needs more than
-#           the 4 min a call had left: give it a call of its own).
+#           an H100, 167e93b: the mapper part about 3 min, Small 3 min; Base got the last
+#           1-2 min of two calls and finished only its B=256 train step (50 s compile):
+#           give it a call of its own).
 #   table2  scripts/table2_gpu.sh (views, CLIP, the captioners in MODELS, --no-coco
 #           decoding), its results packed for --rescore where Java is. Estimates from the
 #           H200 run's rates: views + CLIP about 5 min, Small about 3, Base (not yet run)

@@ -53,15 +53,13 @@ def test_bench_mapper_runs_on_cpu(tmp_path):
   for r in rows:
     assert math.isfinite(r["frames_per_s"]) and r["frames_per_s"] > 0
     assert math.isfinite(r["compile_s"])
-    assert r["flops_per_frame"] is None or r["flops_per_frame"] > 0
+    assert r["flops_per_frame"] > 0   # XLA counts on CPU (bench.common.xla_flops)
     assert r["mfu"] is None and "MFU" in r["mfu_note"]   # CPU: no peak in the table
     assert r["commit"] and r["device"]
-  geometric, scan, neural = (rows[i]["flops_per_frame"] for i in range(3))
-  assert scan is None or scan > geometric          # the cost volume is extra work
-  assert neural is None or neural > geometric
-  neural_cnn, train, train_cnn = (rows[i]["flops_per_frame"] for i in (4, 3, 5))
-  if neural is not None:  # without the cost volume the same pipelines count fewer FLOPs
-    assert neural_cnn < neural and train_cnn < train
+  geometric, scan, neural, train, neural_cnn, train_cnn = (r["flops_per_frame"] for r in rows)
+  assert scan > geometric and neural > geometric   # the cost volume is extra work
+  # Without the cost volume the same pipelines count fewer FLOPs.
+  assert neural_cnn < neural and train_cnn < train
   assert open(csv_path).read().count("\n") == 7
   assert bench.peak_flops("NVIDIA H100 80GB HBM3") == 989e12
   assert bench.peak_flops("NVIDIA H200") == 989e12
