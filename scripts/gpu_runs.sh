@@ -15,7 +15,11 @@
 #           decoding), its results packed for --rescore where Java is. Estimates from the
 #           H200 run's rates: views + CLIP about 5 min, Small about 3, Base (not yet run)
 #           about 5: split MODELS over two calls on a warm machine (ROOT and DATA are under
-#           the checkout, which a warm machine keeps).
+#           the checkout, which a warm machine keeps). The views need no GPU: made here on
+#           the CPU (`jaxplore data views ... --size 224 --workers 2` for each split, about
+#           9 min on 2 cores; the same folders whatever the worker count), the 5,000 PNGs
+#           are 22 MB, small enough to carry as data/views-224 next to the wheels (with
+#           weights/, 35 MB, moved out of the tree for the call: it is not needed).
 #
 #   OUT=/path/to/results STAGES="bench" bash scripts/gpu_runs.sh
 #   (a short device budget: BENCH_BATCH=256,1024 BENCH_CAPTIONER_SIZES="" for the mapper only)
