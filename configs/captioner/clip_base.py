@@ -6,8 +6,12 @@
     jaxplore evaluate captioner --checkpoint runs/captioner-clip-base --split test --beam 3
 
 As configs/captioner/clip_tiny.py (same data, features, XE and SCST budgets) with
-model.size="base". Expected time: to be measured (one H100). Expected result: to be
-measured — test CIDEr-D at or above the Tiny model's.
+model.size="base". Expected time: not measured; a rough estimate is 3 h of XE on one
+GPU. That is Small's full-run rate (clip_small.py) times the ratio of the two models' bench
+training steps at B=256 on one H100 (7,611 / 17,569 captions/s, benchmarks/README.md).
+SCST's time is not measured. Expected result: not measured (Base has not trained on the
+224x224 views); at CPU scale (scripts/table2_cpu.sh, a third of the width) Base scored test
+CIDEr-D 124.3 against Tiny's 136.7, which a larger budget may change.
 """
 import os
 

@@ -6,8 +6,11 @@
     jaxplore evaluate captioner --checkpoint runs/captioner-clip-small --split test --beam 3
 
 As configs/captioner/clip_tiny.py (same data, features, XE and SCST budgets) with
-model.size="small". Expected time: to be measured (one H100). Expected result: to be
-measured — test CIDEr-D at or above the Tiny model's.
+model.size="small". Expected time: this budget has not run. The scaled run of
+benchmarks/README.md ("Table 2 of the paper on one GPU") trained 25 steps/s of 256 on one
+H200 (1caaa4f), 6,400 captions/s, so 30,000 XE steps of 1,080 are about 1 h 25 min; SCST's
+time is not measured. Expected result: not measured at this budget; in the scaled run its
+val CIDEr-D at step 2,000 was 1.25 against Tiny's 1.21 (its test row is still to run).
 """
 import os
 

@@ -10,9 +10,13 @@ generated on first evaluation. Features: the ViT-B/32 CLIP's 7x7 grid tokens (76
 precomputed once on device. XE: LAMB under the Noam schedule with the paper's 6,000 warm-up
 iterations and batch 1,080, 30,000 steps; then SCST for 5,000 steps (Adam 5e-6, batch 80
 images x 5 samples, CIDEr-D reward, mean-of-others baseline).
-Expected time: to be measured (one H100; XE steps are one compiled scan per log_every, SCST
-is host-bound by the CIDEr-D reward). Expected result: to be measured — test CIDEr-D with
-beam 3 after SCST above the XE-only number.
+Expected time: this budget has not run. XE steps are one compiled scan per log_every: the
+scaled run of benchmarks/README.md ("Table 2 of the paper on one GPU": 2,000 steps of 256 on
+4,000 views) trained 35 steps/s on one H200 (1caaa4f), 9,000 captions/s, so 30,000 steps of
+1,080 are about 1 h of XE. SCST's time on a GPU is not measured (it is host-bound by the
+CIDEr-D reward). Expected result: not measured at this budget. The scaled XE-only run scored
+test CIDEr-D 135.4 with beam 3; SCST is expected to raise it (it raises CIDEr-D on the toy
+of tests/caption/test_caption_train.py).
 """
 import ml_collections
 

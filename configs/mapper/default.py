@@ -4,10 +4,12 @@
 
 Data: 32 robots on 32 small train apartments, scripted explorer, LoCoBot noise; each
 rollout of 16 steps gives 512 samples = 16 Adam steps of 32 (lr 1e-3, the paper's).
-Expected time: to be measured (one H100; the rollout and the update are one compiled program
-each, compilation a few minutes). Expected result: to be measured — val/mapper_iou above
-val/projection_iou (the mapper anticipates unseen cells), val/pose_trans_err_cm below
-val/odometry_trans_err_cm.
+Expected time: this budget has not run (the rollout and the update are one compiled program
+each, compilation a few minutes). The shipped half-width run (configs/mapper/half.py,
+weights/mapper/MANIFEST.json) trained 13.4 steps/s of 64, rollouts included, on one H200.
+Expected result: not measured at this budget. The half-width run reached val/mapper_iou 0.53
+against val/projection_iou 0.09 (the mapper anticipates unseen cells), and
+val/pose_trans_err_cm 1.17 against val/odometry_trans_err_cm 1.26.
 """
 import dataclasses
 
