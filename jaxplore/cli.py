@@ -194,6 +194,9 @@ def main(argv=None):
                   help="mapper / pose compute dtype")
   bm.add_argument("--csv", default=None, help="append rows to this CSV")
   bm.add_argument("--json", action="store_true", help="print machine-readable results")
+  bm.add_argument("--profile", default=None,
+                  help="trace each point into this folder and print its device-time breakdown")
+  bm.add_argument("--profile-calls", type=int, default=3, help="traced calls per point")
   bm.set_defaults(fn=lambda a: __import__("jaxplore.bench.mapper", fromlist=["main"]).main(a))
   bc = bsub.add_parser("captioner", help="tokens/s + MFU of the XE train step; captions/s "
                        "of greedy and beam decoding")
@@ -217,6 +220,9 @@ def main(argv=None):
                   help="override the preset's decoder layers (0: keep; the encoder has 3)")
   bc.add_argument("--csv", default=None, help="append rows to this CSV")
   bc.add_argument("--json", action="store_true", help="print machine-readable results")
+  bc.add_argument("--profile", default=None,
+                  help="trace each point into this folder and print its device-time breakdown")
+  bc.add_argument("--profile-calls", type=int, default=3, help="traced calls per point")
   bc.set_defaults(fn=lambda a: __import__("jaxplore.bench.captioner",
                                           fromlist=["main"]).main(a))
 

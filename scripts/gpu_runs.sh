@@ -11,6 +11,11 @@
 #           an H100, 167e93b: the mapper part about 3 min, Small 3 min; Base got the last
 #           1-2 min of two calls and finished only its B=256 train step (50 s compile):
 #           give it a call of its own).
+#   profile `--profile` traces of the points whose bounds benchmarks/README.md only infers
+#           (mapper width 0.5 bf16: neural and train at B=256; the captioner's train step
+#           at B=1024, Tiny / Small / Base): the device-time breakdown of each (busy
+#           fraction, matmul share, longest kernels) to $OUT/kernels.csv and profile.log,
+#           the traces left in /tmp/jaxplore-prof (too large to bring back). Not yet run.
 #   table2  scripts/table2_gpu.sh (views, CLIP, the captioners in MODELS, --no-coco
 #           decoding), its results packed for --rescore where Java is. Estimates from the
 #           H200 run's rates: views + CLIP about 5 min, Small about 3, Base (not yet run)
@@ -39,6 +44,8 @@
 #   N_TRAIN=8 N_VAL=4 N_TEST=4 SIZE=64 WORKERS=1 CLIP_CFG=configs/clip/tiny.py CLIP_STEPS=2 \
 #   CLIP_BATCH=4 XE_STEPS=2 BATCH=4 LOG=1 MODELS=clip-small T2_ROOT=/tmp/t2 T2_DATA=/tmp/v \
 #   bash scripts/gpu_runs.sh
+#   OUT=/tmp/o STAGES=profile PROFILE_MAPPER_BATCH=1 PROFILE_CAPTIONER_SIZES=tiny \
+#   PROFILE_CAPTIONER_BATCH=2 bash scripts/gpu_runs.sh
 # State: "mapper" + "table2" ran once on an H200 (commit 1caaa4f, MAPPER_SECONDS=300
 # T2_SECONDS=470): the mapper trained and shipped (weights/mapper/), and Table 2 stopped
 # after the views, CLIP, Tiny and Region-tiny. "bench" ran on an H100 at c510311 and 167e93b
@@ -53,10 +60,11 @@ mkdir -p "$OUT"
 # `git archive` that carried the code), since a device checkout's own HEAD can be stale.
 [ -f COMMIT ] && export JAXPLORE_COMMIT=${JAXPLORE_COMMIT:-$(cat COMMIT)}
 export PYTHONUNBUFFERED=1 HF_HUB_OFFLINE=1 MUJOCO_GL=${MUJOCO_GL:-egl}
-STAGES=${STAGES:-"bench table2"}
+STAGES=${STAGES:-"bench table2"}   # and "mapper", "profile"
 has() { [[ " $STAGES " == *" $1 "* ]]; }
 for s in $STAGES; do
-  case $s in mapper|bench|table2) ;; *) echo "unknown stage $s (mapper, bench, table2)" >&2; exit 2 ;; esac
+  case $s in mapper|bench|profile|table2) ;;
+    *) echo "unknown stage $s (mapper, bench, profile, table2)" >&2; exit 2 ;; esac
 done
 MAPPER_SECONDS=${MAPPER_SECONDS:-300}; T2_SECONDS=${T2_SECONDS:-470}
 EVAL_UNTIL=$(( MAPPER_SECONDS + 85 + ${EVAL_SECONDS:-180} ))
@@ -89,6 +97,19 @@ if has bench; then
     done
   } > "$OUT/bench.log" 2>&1
   echo "bench exit $?"
+fi
+if has profile; then
+  P=/tmp/jaxplore-prof
+  {
+    jaxplore bench mapper --batch "${PROFILE_MAPPER_BATCH:-256}" --steps 3 --dtype bfloat16 \
+        --width 0.5 --modes neural,train --profile $P
+    for size in ${PROFILE_CAPTIONER_SIZES-tiny small base}; do
+      jaxplore bench captioner --size $size --dtype bfloat16 \
+          --batch "${PROFILE_CAPTIONER_BATCH:-1024}" --modes train --steps 3 --profile $P
+    done
+  } > "$OUT/profile.log" 2>&1
+  echo "profile exit $?"
+  cp $P/kernels.csv "$OUT/kernels.csv"
 fi
 if has table2; then
   T2_ROOT=${T2_ROOT:-runs/table2-gpu}

@@ -1,5 +1,6 @@
 """`jaxplore explore` maps inside its rollout; `jaxplore bench mapper` runs on CPU."""
 import argparse
+import glob
 import json
 import math
 import os
@@ -44,10 +45,13 @@ def test_explore_refuses_a_missing_checkpoint(tmp_path):
 
 def test_bench_mapper_runs_on_cpu(tmp_path):
   from jaxplore.bench import mapper as bench
-  csv_path = str(tmp_path / "b.csv")
+  csv_path, prof = str(tmp_path / "b.csv"), str(tmp_path / "prof")
+  # --profile traces one more call per point (bench.profile; the train modes thread their
+  # donated state through it), then the rows are the same.
   rows = bench.main(argparse.Namespace(batch="1", steps=1, width=0.125,
                                        modes="geometric,scan-match,neural,train,neural-cnn,"
-                                       "train-cnn", dtype="float32", csv=csv_path, json=False))
+                                       "train-cnn", dtype="float32", csv=csv_path, json=False,
+                                       profile=prof, profile_calls=1))
   assert [r["mode"] for r in rows] == ["geometric", "scan-match", "neural", "train",
                                        "neural-cnn", "train-cnn"]
   for r in rows:
@@ -61,6 +65,11 @@ def test_bench_mapper_runs_on_cpu(tmp_path):
   # Without the cost volume the same pipelines count fewer FLOPs.
   assert neural_cnn < neural and train_cnn < train
   assert open(csv_path).read().count("\n") == 7
+  for mode in ("geometric", "train", "train-cnn"):
+    assert glob.glob(os.path.join(prof, f"{mode}-b1", "plugins", "profile", "*",
+                                  "perfetto_trace.json.gz"))
+  header = open(os.path.join(prof, "kernels.csv")).readline()
+  assert header.startswith("bench,mode,batch,config,traced_calls,device,commit,kernel,")
   assert bench.peak_flops("NVIDIA H100 80GB HBM3") == 989e12
   assert bench.peak_flops("NVIDIA H200") == 989e12
   assert bench.peak_flops("cpu") is None

@@ -23,11 +23,16 @@ body once, so a call's FLOPs are those of the prefill (encoder + cross-attention
 step at B (greedy) or B * K (beam) rows (top-k and the cache gather of beam search are not
 counted). MFU = achieved FLOP/s / the device's dense bf16 peak (`common.PEAK_BF16`); null on
 a device not in the table (CPU included), with the reason in `mfu_note`.
+
+`--profile DIR`: after a point is timed, `--profile-calls` more calls run under the JAX
+profiler (`bench.profile`); its device-time breakdown (busy fraction, matmul share, longest
+kernels) is printed and appended to DIR/kernels.csv, the trace kept under DIR/<mode>-b<B>/.
 """
 from __future__ import annotations
 
 import dataclasses
 import math
+import os
 import time
 
 import jax
@@ -35,6 +40,7 @@ import jax.numpy as jnp
 from flax import nnx
 
 from jaxplore.bench import common
+from jaxplore.bench import profile as profile_lib
 from jaxplore.caption import captioner as cap_lib
 from jaxplore.caption import decode as decode_lib
 from jaxplore.caption import train as ctrain
@@ -83,8 +89,12 @@ def _compile(jitted, *args, **static):
   return compiled, time.perf_counter() - t0, common.xla_flops(lowered)
 
 
-def measure_train(graphdef, params, cfg, batch: int, steps: int, tokens: int) -> dict:
-  """One row: the jitted XE step at B captions (params are copied: the step donates)."""
+def measure_train(graphdef, params, cfg, batch: int, steps: int, tokens: int,
+                  profile=None) -> dict:
+  """One row: the jitted XE step at B captions (params are copied: the step donates).
+
+  profile: None, or `profile(run)` called with a function of one more step (`_profiler`).
+  """
   tx = ctrain.make_xe_optimizer(ctrain.XEConfig(), cfg.d_model)
   params = jax.tree.map(jnp.copy, params)
   opt_state = tx.init(params)
@@ -99,6 +109,12 @@ def measure_train(graphdef, params, cfg, batch: int, steps: int, tokens: int) ->
     params, opt_state, m = compiled(params, opt_state, b)
   jax.block_until_ready((params, opt_state, m))
   sec = (time.perf_counter() - t) / steps
+  if profile is not None:
+    def one_step():
+      nonlocal params, opt_state
+      params, opt_state, out = compiled(params, opt_state, b)
+      return out
+    profile(one_step)
   if not math.isfinite(float(m["loss"])):
     raise FloatingPointError(f"train step at batch {batch}: non-finite loss {m['loss']}")
   if int(m["tokens"]) != batch * cfg.max_len:
@@ -129,7 +145,7 @@ def _decode_flops(graphdef, params, cfg, feats, rows_per_image: int) -> float | 
 
 
 def measure_decode(mode: str, graphdef, params, cfg, batch: int, steps: int, tokens: int,
-                   beam: int) -> dict:
+                   beam: int, profile=None) -> dict:
   """One row: captions/s of greedy decoding or beam search at B images per call."""
   feats, _ = _inputs(cfg, batch, tokens, jax.random.key(2))
   if mode == "greedy":
@@ -148,6 +164,8 @@ def measure_decode(mode: str, graphdef, params, cfg, batch: int, steps: int, tok
     out = compiled(params, feats)
   jax.block_until_ready(out)
   sec = (time.perf_counter() - t) / steps
+  if profile is not None:
+    profile(lambda: compiled(params, feats))
   if int((out[0] != cfg.pad_id).sum(-1).min()) != cfg.max_len:
     raise AssertionError("a caption ended before max_len: the timing is not the full decode")
   return _row(mode, cfg, batch, k, steps, tokens, sec, compile_s, flops)
@@ -182,6 +200,8 @@ def main(a) -> list[dict]:
     raise ValueError(f"--batch={a.batch!r} must list positive batch sizes, e.g. 1,64,1024")
   if a.steps < 1:
     raise ValueError(f"--steps={a.steps} must be >= 1")
+  if getattr(a, "profile", None) and a.profile_calls < 1:
+    raise ValueError(f"--profile-calls={a.profile_calls} must be >= 1")
   if a.beam < 2:
     raise ValueError(f"--beam={a.beam} must be >= 2 (mode greedy is beam 1)")
   if a.tokens < 1 or a.feature_dim < 1 or a.max_len < 1 or a.vocab < 4:
@@ -198,10 +218,13 @@ def main(a) -> list[dict]:
         f"{cfg.dtype}; features {a.tokens} x {cfg.feature_dim}; {cfg.max_len} tokens",
         flush=True)
   def measure(mode, b):
+    prof = profile_lib.point_profiler(
+        getattr(a, "profile", None), getattr(a, "profile_calls", 0), bench="captioner",
+        mode=mode, batch=b, config=f"size={_size_name(cfg)} d={cfg.d_model} {cfg.dtype}")
     if mode == "train":
-      r = measure_train(graphdef, params, cfg, b, a.steps, a.tokens)
+      r = measure_train(graphdef, params, cfg, b, a.steps, a.tokens, prof)
     else:
-      r = measure_decode(mode, graphdef, params, cfg, b, a.steps, a.tokens, a.beam)
+      r = measure_decode(mode, graphdef, params, cfg, b, a.steps, a.tokens, a.beam, prof)
     return dict(r, params=n_params)
 
   def line(r):

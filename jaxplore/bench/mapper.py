@@ -26,6 +26,9 @@ reachable, so compare MFU between rows of the same dtype.
 
 The observation is one rendered view of a validation apartment, tiled over the batch; each
 step perturbs it by the step index, so XLA cannot hoist the mapper out of the loop.
+
+`--profile DIR` traces `--profile-calls` more calls of each point (`bench.profile`): the
+device-time breakdown is printed and appended to DIR/kernels.csv, the trace kept in DIR.
 """
 from __future__ import annotations
 
@@ -37,6 +40,7 @@ import jax
 import jax.numpy as jnp
 
 from jaxplore.bench import common
+from jaxplore.bench import profile as profile_lib
 from jaxplore.mapping import mapper as mapper_lib
 from jaxplore.mapping import navigator_maps
 from jaxplore.mapping import pose as pose_lib
@@ -102,8 +106,11 @@ def _time_compiled(compiled, args, steps_per_call: int, calls: int = 1):
 
 
 def measure_inference(mode: str, batch: int, steps: int, width: float, dtype: str,
-                      obs: dict, models=None, params=None) -> dict:
-  """One row: frames/s of `steps` vmapped map_steps in one jitted scan at batch `batch`."""
+                      obs: dict, models=None, params=None, profile=None) -> dict:
+  """One row: frames/s of `steps` vmapped map_steps in one jitted scan at batch `batch`.
+
+  profile: None, or `profile(run)` (`profile.point_profiler`) given one more call.
+  """
   cfg = navigator_maps.NavMapConfig()
   map_fn = pose_fn = None
   if mode in ("neural", "neural-cnn"):
@@ -145,12 +152,14 @@ def measure_inference(mode: str, batch: int, steps: int, width: float, dtype: st
   if flops is not None and steps > 1:
     flops /= _loop_trip_factor(steps)
   sec = _time_compiled(compiled, (ms0, rgb, depth, odo, params), steps)
+  if profile is not None:
+    profile(lambda: compiled(ms0, rgb, depth, odo, params))
   return _row(mode, batch, steps, width, dtype, sec, compile_s, flops,
               registration.global_map_bytes(cfg.global_))
 
 
 def measure_train(batch: int, steps: int, width: float, dtype: str, obs: dict,
-                  models, state, mode: str = "train") -> dict:
+                  models, state, mode: str = "train", profile=None) -> dict:
   """One row: samples/s of the jitted mapper + pose train step at batch `batch`.
 
   `state` (train_lib.TrainState) is copied first: the step donates its input.
@@ -177,6 +186,12 @@ def measure_train(batch: int, steps: int, width: float, dtype: str, obs: dict,
     state, m = compiled(state, b)
   jax.block_until_ready((state, m))
   sec = (time.perf_counter() - t) / steps
+  if profile is not None:
+    def one_step():
+      nonlocal state
+      state, out = compiled(state, b)
+      return out
+    profile(one_step)
   if not math.isfinite(float(m["loss"])):
     raise FloatingPointError(f"train step at batch {batch}: non-finite loss {m['loss']}")
   return _row(mode, batch, steps, width, dtype, sec, compile_s, flops, None)
@@ -202,6 +217,8 @@ def main(a) -> list[dict]:
     raise ValueError(f"--steps={a.steps} must be >= 1")
   if not a.width > 0:
     raise ValueError(f"--width={a.width} must be > 0 (1.0 = the paper's sizes)")
+  if getattr(a, "profile", None) and a.profile_calls < 1:
+    raise ValueError(f"--profile-calls={a.profile_calls} must be >= 1")
   modes = [m for m in str(getattr(a, "modes", ",".join(MODES))).split(",") if m]
   bad = [m for m in modes if m not in MODES]
   if bad:
@@ -216,12 +233,16 @@ def main(a) -> list[dict]:
     return built[scan_match]
 
   def measure(mode, b):
+    prof = profile_lib.point_profiler(
+        getattr(a, "profile", None), getattr(a, "profile_calls", 0), bench="mapper",
+        mode=mode, batch=b, config=f"width={a.width} {dtype}")
     if mode in ("geometric", "scan-match"):
-      return measure_inference(mode, b, a.steps, a.width, dtype, obs)
+      return measure_inference(mode, b, a.steps, a.width, dtype, obs, profile=prof)
     models, state = models_for(mode)
     if mode.startswith("train"):
-      return measure_train(b, a.steps, a.width, dtype, obs, models, state, mode)
-    return measure_inference(mode, b, a.steps, a.width, dtype, obs, models, state.params)
+      return measure_train(b, a.steps, a.width, dtype, obs, models, state, mode, prof)
+    return measure_inference(mode, b, a.steps, a.width, dtype, obs, models, state.params,
+                             prof)
 
   def line(r):
     gf = None if r["flops_per_frame"] is None else r["flops_per_frame"] / 1e9
