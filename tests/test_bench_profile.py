@@ -1,5 +1,6 @@
-"""bench.profile: the device-time breakdown of a trace, by hand on a synthetic trace, and a
-real capture through `jaxplore bench captioner --profile` on the CPU."""
+"""bench.profile: the device-time breakdown of a trace, by hand on synthetic traces (real
+captures run in the CPU bench tests: tests/caption/test_caption_bench.py and
+tests/test_explore_mapping.py)."""
 import argparse
 import csv
 import glob
@@ -88,28 +89,4 @@ def test_kernel_summary_without_stream_threads_or_devices(tmp_path):
                                       ("input_reduce_fusion", "other")])
 def test_kernel_class(name, cls):
   assert profile.kernel_class(name) == cls
-
-
-def test_bench_captioner_profile_writes_a_trace_on_cpu(tmp_path, capsys):
-  from jaxplore.bench import captioner as bench
-  out = str(tmp_path / "prof")
-  a = argparse.Namespace(batch="2", steps=1, modes="train,greedy", size="tiny",
-                         dtype="float32", beam=3, tokens=4, feature_dim=16, max_len=8,
-                         vocab=64, d_model=32, heads=4, layers=1, csv=None, json=False,
-                         profile=out, profile_calls=1)
-  rows = bench.main(a)
-  assert [r["mode"] for r in rows] == ["train", "greedy"]
-  for label in ("train-b2", "greedy-b2"):
-    traces = glob.glob(os.path.join(out, label, "plugins", "profile", "*",
-                                    "perfetto_trace.json.gz"))
-    assert len(traces) == 1
-    s = profile.kernel_summary(traces[0])
-    assert s["threads"]                                  # the host's events are there
-    assert "no device process" in s["note"]              # CPU: no device kernels recorded
-  printed = capsys.readouterr().out
-  assert "profile train-b2 (1 calls)" in printed and "profile greedy-b2" in printed
-  header = open(os.path.join(out, "kernels.csv")).readline()
-  assert header.startswith("bench,mode,batch,config,traced_calls,device,commit,kernel,")
-  with pytest.raises(ValueError, match="profile-calls"):
-    bench.main(argparse.Namespace(**dict(vars(a), profile_calls=0)))
 

@@ -1,15 +1,30 @@
 """`jaxplore bench captioner` on CPU: a 32-wide captioner, one batch size, every mode."""
 import argparse
+import glob
 import math
+import os
 
 
-def test_bench_captioner_rows_are_positive_and_finite(tmp_path):
+def test_bench_captioner_rows_are_positive_and_finite(tmp_path, capsys):
   from jaxplore.bench import captioner as bench
-  csv_path = str(tmp_path / "c.csv")
+  from jaxplore.bench import profile
+  csv_path, prof = str(tmp_path / "c.csv"), str(tmp_path / "prof")
+  # --profile traces one more call per point (bench.profile): on the CPU the trace holds
+  # host events only, and the summary says there are no device kernels.
   a = argparse.Namespace(batch="2", steps=1, modes="train,greedy,beam", size="tiny",
                          dtype="float32", beam=3, tokens=4, feature_dim=16, max_len=8,
-                         vocab=64, d_model=32, heads=4, layers=1, csv=csv_path, json=False)
+                         vocab=64, d_model=32, heads=4, layers=1, csv=csv_path, json=False,
+                         profile=prof, profile_calls=1)
   rows = bench.main(a)
+  for label in ("train-b2", "greedy-b2", "beam-b2"):
+    traces = glob.glob(os.path.join(prof, label, "plugins", "profile", "*",
+                                    "perfetto_trace.json.gz"))
+    assert len(traces) == 1
+    summary = profile.kernel_summary(traces[0])
+    assert summary["threads"] and "no device process" in summary["note"]
+  assert "profile train-b2 (1 calls)" in capsys.readouterr().out
+  header = open(os.path.join(prof, "kernels.csv")).readline()
+  assert header.startswith("bench,mode,batch,config,traced_calls,device,commit,kernel,")
   assert [r["mode"] for r in rows] == ["train", "greedy", "beam"]
   for r in rows:
     for k in ("captions_per_s", "tokens_per_s", "step_ms", "compile_s", "flops_per_step",
@@ -37,3 +52,9 @@ def test_bench_captioner_presets_and_errors():
   assert cfg.eos_id == 100                                    # never emitted: full decodes
   with pytest.raises(ValueError, match="divisible"):
     bench.make_model("tiny", 100, 8, 24, "float32", d_model=32)
+  bad = argparse.Namespace(batch="2", steps=1, modes="train", size="tiny", dtype="float32",
+                           beam=3, tokens=4, feature_dim=16, max_len=8, vocab=64, d_model=32,
+                           heads=4, layers=1, csv=None, json=False, profile="/tmp/unused",
+                           profile_calls=0)
+  with pytest.raises(ValueError, match="profile-calls"):
+    bench.main(bad)
