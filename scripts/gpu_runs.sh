@@ -15,7 +15,8 @@
 #           (mapper width 0.5 bf16: neural and train at B=256; the captioner's train step
 #           at B=1024, Tiny / Small / Base): the device-time breakdown of each (busy
 #           fraction, matmul share, longest kernels) to $OUT/kernels.csv and profile.log,
-#           the traces left in /tmp/jaxplore-prof (too large to bring back). Not yet run.
+#           the traces kept in /tmp/jaxplore-prof (emptied first, so kernels.csv holds
+#           this run's rows only). Not yet run on a GPU.
 #   table2  scripts/table2_gpu.sh (views, CLIP, the captioners in MODELS, --no-coco
 #           decoding), its results packed for --rescore where Java is. Estimates from the
 #           H200 run's rates: views + CLIP about 5 min, Small about 3, Base (not yet run)
@@ -100,6 +101,7 @@ if has bench; then
 fi
 if has profile; then
   P=/tmp/jaxplore-prof
+  rm -rf "$P"
   {
     jaxplore bench mapper --batch "${PROFILE_MAPPER_BATCH:-256}" --steps 3 --dtype bfloat16 \
         --width 0.5 --modes neural,train --profile $P

@@ -1,12 +1,9 @@
 """bench.profile: the device-time breakdown of a trace, by hand on synthetic traces (real
 captures run in the CPU bench tests: tests/caption/test_caption_bench.py and
 tests/test_explore_mapping.py)."""
-import argparse
 import csv
-import glob
 import gzip
 import json
-import os
 
 import pytest
 

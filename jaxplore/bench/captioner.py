@@ -93,7 +93,7 @@ def measure_train(graphdef, params, cfg, batch: int, steps: int, tokens: int,
                   profile=None) -> dict:
   """One row: the jitted XE step at B captions (params are copied: the step donates).
 
-  profile: None, or `profile(run)` called with a function of one more step (`_profiler`).
+  profile: None, or `profile(run)` (`profile.point_profiler`) given one more step.
   """
   tx = ctrain.make_xe_optimizer(ctrain.XEConfig(), cfg.d_model)
   params = jax.tree.map(jnp.copy, params)
