@@ -50,8 +50,9 @@
 # State: "mapper" + "table2" ran once on an H200 (commit 1caaa4f, MAPPER_SECONDS=300
 # T2_SECONDS=470): the mapper trained and shipped (weights/mapper/), and Table 2 stopped
 # after the views, CLIP, Tiny and Region-tiny. "bench" ran on an H100 at c510311 and 167e93b
-# (the mapper, Small; Base's training step at B=256 only): benchmarks/results/. Still to
-# run: Base decoding, and "table2" with MODELS=clip-small, then clip-base.
+# (the mapper, Small; Base's training step at B=256 only): benchmarks/results/. At aea2234
+# on an H100: "table2" with MODELS=clip-small, then clip-base (views carried), and Base's
+# decoding rows. Not yet run on a GPU: "profile".
 set -uo pipefail
 # Where the package is on PYTHONPATH only (a device machine), `jaxplore` is the module.
 command -v jaxplore > /dev/null || { jaxplore() { python3 -m jaxplore.cli "$@"; }; export -f jaxplore; }

@@ -6,12 +6,12 @@
     jaxplore evaluate captioner --checkpoint runs/captioner-clip-base --split test --beam 3
 
 As configs/captioner/clip_tiny.py (same data, features, XE and SCST budgets) with
-model.size="base". Expected time: not measured; a rough estimate is 3 h of XE on one
-GPU. That is Small's full-run rate (clip_small.py) times the ratio of the two models' bench
-training steps at B=256 on one H100 (7,611 / 17,569 captions/s, benchmarks/README.md).
-SCST's time is not measured. Expected result: not measured (Base has not trained on the
-224x224 views); at CPU scale (scripts/table2_cpu.sh, a third of the width) Base scored test
-CIDEr-D 124.3 against Tiny's 136.7, which a larger budget may change.
+model.size="base". Expected time: this budget has not run. The scaled run of
+benchmarks/README.md ("Table 2 of the paper on one GPU") trained 16 steps/s of 256 on one
+H100 (aea2234), about 4,100 captions/s, so 30,000 XE steps of 1,080 are about 2 h 15 min;
+SCST's time is not measured. Expected result: not measured at this budget; that scaled run
+(2,000 XE steps of 256, no SCST) reached val CIDEr-D 1.24 and test CIDEr-D 134.2, BLEU-4
+58.4 (beam 3), level with Small's 139.3 / 58.3 at the same budget.
 """
 import os
 

@@ -6,11 +6,12 @@
     jaxplore evaluate captioner --checkpoint runs/captioner-clip-small --split test --beam 3
 
 As configs/captioner/clip_tiny.py (same data, features, XE and SCST budgets) with
-model.size="small". Expected time: this budget has not run. The scaled run of
+model.size="small". Expected time: this budget has not run. The scaled runs of
 benchmarks/README.md ("Table 2 of the paper on one GPU") trained 25 steps/s of 256 on one
-H200 (1caaa4f), 6,400 captions/s, so 30,000 XE steps of 1,080 are about 1 h 25 min; SCST's
-time is not measured. Expected result: not measured at this budget; in the scaled run its
-val CIDEr-D at step 2,000 was 1.25 against Tiny's 1.21 (its test row is still to run).
+H200 (1caaa4f) and 31 steps/s on one H100 (aea2234), about 7,800 captions/s, so 30,000 XE
+steps of 1,080 are 1 h 10 min to 1 h 25 min; SCST's time is not measured. Expected result:
+not measured at this budget; the H100 scaled run (2,000 XE steps of 256, no SCST) reached
+val CIDEr-D 1.31 and test CIDEr-D 139.3, BLEU-4 58.3 (beam 3).
 """
 import os
 
