@@ -48,24 +48,26 @@ def test_bench_mapper_runs_on_cpu(tmp_path):
   csv_path, prof = str(tmp_path / "b.csv"), str(tmp_path / "prof")
   # --profile traces one more call per point (bench.profile; the train modes thread their
   # donated state through it), then the rows are the same.
+  # One train mode only: the cost-volume "train" step compiles for 30 s here and
+  # tests/mapping/test_train.py already trains that pipeline.
   rows = bench.main(argparse.Namespace(batch="1", steps=1, width=0.125,
-                                       modes="geometric,scan-match,neural,train,neural-cnn,"
-                                       "train-cnn", dtype="float32", csv=csv_path, json=False,
+                                       modes="geometric,scan-match,neural,neural-cnn,train-cnn",
+                                       dtype="float32", csv=csv_path, json=False,
                                        profile=prof, profile_calls=1))
-  assert [r["mode"] for r in rows] == ["geometric", "scan-match", "neural", "train",
-                                       "neural-cnn", "train-cnn"]
+  assert [r["mode"] for r in rows] == ["geometric", "scan-match", "neural", "neural-cnn",
+                                       "train-cnn"]
   for r in rows:
     assert math.isfinite(r["frames_per_s"]) and r["frames_per_s"] > 0
     assert math.isfinite(r["compile_s"])
     assert r["flops_per_frame"] > 0   # XLA counts on CPU (bench.common.xla_flops)
     assert r["mfu"] is None and "MFU" in r["mfu_note"]   # CPU: no peak in the table
     assert r["commit"] and r["device"]
-  geometric, scan, neural, train, neural_cnn, train_cnn = (r["flops_per_frame"] for r in rows)
+  geometric, scan, neural, neural_cnn, train_cnn = (r["flops_per_frame"] for r in rows)
   assert scan > geometric and neural > geometric   # the cost volume is extra work
-  # Without the cost volume the same pipelines count fewer FLOPs.
-  assert neural_cnn < neural and train_cnn < train
-  assert open(csv_path).read().count("\n") == 7
-  for mode in ("geometric", "train", "train-cnn"):
+  # Without the cost volume the same pipeline counts fewer FLOPs; backward is extra work.
+  assert neural_cnn < neural and train_cnn > neural_cnn
+  assert open(csv_path).read().count("\n") == 6
+  for mode in ("geometric", "train-cnn"):
     assert glob.glob(os.path.join(prof, f"{mode}-b1", "plugins", "profile", "*",
                                   "perfetto_trace.json.gz"))
   header = open(os.path.join(prof, "kernels.csv")).readline()
