@@ -10,11 +10,12 @@ generated on first evaluation. Features: the ViT-B/32 CLIP's 7x7 grid tokens (76
 precomputed once on device. XE: LAMB under the Noam schedule with the paper's 6,000 warm-up
 iterations and batch 1,080, 30,000 steps; then SCST for 5,000 steps (Adam 5e-6, batch 80
 images x 5 samples, CIDEr-D reward, mean-of-others baseline).
-Expected time: this budget has not run. XE steps are one compiled scan per log_every: the
-scaled run of benchmarks/README.md ("Table 2 of the paper on one GPU": 2,000 steps of 256 on
-4,000 views) trained 35 steps/s on one H200 (1caaa4f), 9,000 captions/s, so 30,000 steps of
-1,080 are about 1 h of XE. SCST's time on a GPU is not measured (it is host-bound by the
-CIDEr-D reward). Expected result: not measured at this budget. The scaled XE-only run scored
+Expected time: this budget has not run. XE steps are one compiled scan per log_every, which
+runs at the speed of the bare step (Small and Base: 96-98 % of `bench captioner`, see
+benchmarks/README.md, "Table 2 of the paper on one GPU"). The bench's Tiny step makes 41,319
+captions/s at B=1024 on one H100, so 30,000 steps of 1,080 are about 13 min of XE. (The
+scaled H200 run's 35 steps/s of 256 counted its compile.) SCST's time on a GPU is not
+measured (it is host-bound by the CIDEr-D reward). Expected result: not measured at this budget. The scaled XE-only run scored
 test CIDEr-D 135.4 with beam 3; SCST is expected to raise it (it raises CIDEr-D on the toy
 of tests/caption/test_caption_train.py).
 """

@@ -68,7 +68,7 @@ from jaxplore.caption import train as ctrain
 from jaxplore.caption.cider import CiderD
 from jaxplore.train import checkpoint as ckpt_lib
 from jaxplore.train import clip as clip_job
-from jaxplore.train.logging import MetricWriter
+from jaxplore.train.logging import MetricWriter, StepRate
 
 KIND = "jaxplore.captioner"
 
@@ -450,14 +450,17 @@ def train(config: ml_collections.ConfigDict, workdir: str, progress: bool = True
 
     step, last, last_val = start, {}, {}
     t0 = time.time()
+    rate = StepRate()
     bar = tqdm(total=total, initial=start, desc="train captioner", unit="step",
                disable=not progress)
     if step < xe_steps:
       update = make_xe_update(graphdef, xe_tx, config.batch_size, config.log_every,
                               xe_cfg.label_smoothing)
       while step < xe_steps:
+        t_call = time.perf_counter()
         state, m = update(state, feats, owner, tokens, k_loop)
         m = jax.device_get(m)
+        rate.add(len(m["loss"]), time.perf_counter() - t_call)
         loss = np.asarray(m["loss"])
         if not (np.all(np.isfinite(loss)) and bool(m["params_finite"])):
           bad = step + 1 + (int(np.argmax(~np.isfinite(loss))) if not np.all(
@@ -466,8 +469,7 @@ def train(config: ml_collections.ConfigDict, workdir: str, progress: bool = True
         step = int(state["step"])
         bar.update(len(loss))
         last = {"train/xe_loss": float(loss.mean()),
-                "train/grad_norm": float(np.mean(m["grad_norm"])),
-                "train/steps_per_s": (step - start) / max(time.time() - t0, 1e-9)}
+                "train/grad_norm": float(np.mean(m["grad_norm"])), **rate.metrics()}
         bar.set_postfix(loss=f"{last['train/xe_loss']:.3f}")
         last_val = after_step(step, last, "xe") or last_val
     if step < total:
@@ -477,25 +479,28 @@ def train(config: ml_collections.ConfigDict, workdir: str, progress: bool = True
       refs = ctrain.reference_ids(list(range(len(train_ds))), train_ds.captions, tokenizer)
       reward_fn = ctrain.cider_reward_fn(refs)
       k_scst = jax.random.fold_in(k_loop, 1)
-      rows = []
+      rows, scst_rate = [], StepRate()
       while step < total:
         k = jax.random.fold_in(k_scst, step)
         idx = np.asarray(jax.random.choice(jax.random.fold_in(k, 1), len(train_ds),
                                            (min(config.scst.batch_size, len(train_ds)),),
                                            replace=False))
         pick = lambda x: None if x is None else x[idx]
+        t_call = time.perf_counter()
         try:
           p, o, m = ctrain.scst_step(graphdef, scst_tx, state["params"], state["opt_state"],
                                      feats.features[idx], idx.tolist(), reward_fn, k,
                                      scst_cfg, pick(feats.mask), pick(feats.boxes))
         except FloatingPointError as err:
           stop(step + 1, str(err))
+        scst_rate.add(1, time.perf_counter() - t_call)   # scst_step returns host floats
         state = dict(params=p, opt_state=o, step=state["step"] + 1)
         step += 1
         bar.update(1)
         rows.append({f"train/scst_{k_}": float(v) for k_, v in m.items()})
         if step % config.log_every == 0 or step == total:
-          last = {k_: float(np.mean([r[k_] for r in rows])) for k_ in rows[0]}
+          last = {**{k_: float(np.mean([r[k_] for r in rows])) for k_ in rows[0]},
+                  **scst_rate.metrics("train/scst_")}
           rows = []
           bar.set_postfix(reward=f"{last['train/scst_reward']:.3f}")
           last_val = after_step(step, last, "scst") or last_val

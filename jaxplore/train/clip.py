@@ -45,7 +45,7 @@ from jaxplore.caption import clip as clip_lib
 from jaxplore.caption import data as data_lib
 from jaxplore.caption import tokenizer as tok_lib
 from jaxplore.train import checkpoint as ckpt_lib
-from jaxplore.train.logging import MetricWriter
+from jaxplore.train.logging import MetricWriter, StepRate
 
 KIND = "jaxplore.clip"
 TOKENIZER_DIR = "tokenizer"
@@ -309,11 +309,14 @@ def train(config: ml_collections.ConfigDict, workdir: str, progress: bool = True
 
     step, last, last_val = start, {}, {}
     t0 = time.time()
+    rate = StepRate()
     bar = tqdm(total=config.total_steps, initial=start, desc="train clip", unit="step",
                disable=not progress)
     while step < config.total_steps:
+      t_call = time.perf_counter()
       state, m = update(state, images, *dev, k_loop)
       m = jax.device_get(m)
+      rate.add(len(m["loss"]), time.perf_counter() - t_call)
       loss = np.asarray(m["loss"])
       if not (np.all(np.isfinite(loss)) and bool(m["params_finite"])):
         bad = step + 1 + int(np.argmax(~np.isfinite(loss))) if not np.all(
@@ -327,8 +330,7 @@ def train(config: ml_collections.ConfigDict, workdir: str, progress: bool = True
             "optim.learning_rate, then rerun with the same --workdir to resume from it.")
       step = int(state["step"])
       bar.update(len(loss))
-      last = {"train/loss": float(loss.mean()),
-              "train/steps_per_s": (step - start) / max(time.time() - t0, 1e-9)}
+      last = {"train/loss": float(loss.mean()), **rate.metrics()}
       bar.set_postfix(loss=f"{last['train/loss']:.3f}")
       writer.write(step, last)
       if step % config.eval_every == 0 or step == config.total_steps:

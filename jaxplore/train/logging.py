@@ -20,6 +20,8 @@ import numpy as np
 
 
 def _scalar(v: Any) -> float | int | None:
+  if v is None:   # a metric with no value yet (e.g. StepRate's steady rate after one call)
+    return None
   a = np.asarray(v)
   if a.size != 1:
     return None
@@ -59,6 +61,45 @@ class MetricWriter:
     self._file.close()
     if self._tb is not None:
       self._tb.close()
+
+
+class StepRate:
+  """Training speed with compilation kept apart from it.
+
+      rate = StepRate()
+      t = time.perf_counter(); state, m = update(...); m = jax.device_get(m)
+      rate.add(steps=len(m["loss"]), seconds=time.perf_counter() - t)
+      writer.write(step, {**metrics, **rate.metrics()})
+
+  The first call of a run's jitted update includes XLA's compilation (seconds to minutes),
+  so its time is reported alone as `train/first_call_s` and its steps are left out of
+  `train/steps_per_s`, the steady rate over the later calls (null until there is one).
+  `train/wall_steps_per_s` is the rate over the run's wall clock since the StepRate was
+  made: compilation, validation and checkpoints included. `seconds` must end after the
+  results are on the host (e.g. `jax.device_get`), or asynchronous dispatch hides the work.
+  """
+
+  def __init__(self, clock=time.perf_counter):
+    self._clock = clock     # seconds; a parameter so that tests can drive it
+    self._t0 = clock()
+    self.first_call_s: float | None = None
+    self.steps = 0          # steps of the calls after the first
+    self.seconds = 0.0      # their time, s
+    self.total_steps = 0    # every call's steps
+
+  def add(self, steps: int, seconds: float) -> None:
+    self.total_steps += steps
+    if self.first_call_s is None:
+      self.first_call_s = seconds
+    else:
+      self.steps += steps
+      self.seconds += seconds
+
+  def metrics(self, prefix: str = "train/") -> dict[str, float | None]:
+    wall = max(self._clock() - self._t0, 1e-9)
+    return {prefix + "steps_per_s": self.steps / self.seconds if self.steps else None,
+            prefix + "first_call_s": self.first_call_s,
+            prefix + "wall_steps_per_s": self.total_steps / wall}
 
 
 def read_jsonl(path: str) -> list[dict]:

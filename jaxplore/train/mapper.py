@@ -40,7 +40,7 @@ from jaxplore.mapping import train as train_lib
 from jaxplore.mapping.projection import LocalMapConfig, project_depth
 from jaxplore.sim.env import EnvConfig, NoiseConfig
 from jaxplore.train import checkpoint as ckpt_lib
-from jaxplore.train.logging import MetricWriter
+from jaxplore.train.logging import MetricWriter, StepRate
 
 
 # ------------------------------------------------------------------------------------------
@@ -224,14 +224,17 @@ def train(config: ml_collections.ConfigDict, workdir: str, progress: bool = True
     step, last, last_val = start, {}, {}
     max_seconds = float(config.get("max_seconds", 0.0))
     t0 = time.time()
+    rate = StepRate()   # a rollout and its updates are one training call
     bar = tqdm(total=config.total_steps, initial=start, desc="train mapper", unit="step",
                disable=not progress)
     while step < config.total_steps:
+      t_call = time.perf_counter()
       k_roll, k_shuffle = jax.random.split(jax.random.fold_in(k_loop, step))
       carry, samples = data.rollout(carry, k_roll,
                                     state.params["mapper"] if mapper_mode else None)
       state, metrics = update(state, samples, k_shuffle)
       metrics = jax.device_get(metrics)
+      rate.add(k_updates, time.perf_counter() - t_call)
       loss = np.asarray(metrics["loss"])
       if not (np.all(np.isfinite(loss)) and np.all(metrics["params_finite"])):
         bad = step + 1 + int(np.argmax(~np.isfinite(loss) | ~metrics["params_finite"]))
@@ -248,8 +251,7 @@ def train(config: ml_collections.ConfigDict, workdir: str, progress: bool = True
               if k != "params_finite"}
       bar.set_postfix(loss=f"{last['train/loss']:.3f}")
       if step % config.log_every == 0:
-        last["train/steps_per_s"] = (step - start) / max(time.time() - t0, 1e-9)
-        writer.write(step, last)
+        writer.write(step, {**last, **rate.metrics()})
       # A wall-clock budget (max_seconds > 0) ends the run like total_steps does: validate,
       # save, return; rerunning with the same workdir resumes from here.
       out_of_time = 0 < max_seconds < time.time() - t0
@@ -265,7 +267,7 @@ def train(config: ml_collections.ConfigDict, workdir: str, progress: bool = True
     if ckpt.latest_step() != step:  # e.g. resumed at total_steps: make sure it is on disk
       ckpt.save(step, state, side)
     return {"step": step, "workdir": os.path.abspath(workdir),
-            "checkpoint": ckpt.step_dir(step), **last, **last_val,
+            "checkpoint": ckpt.step_dir(step), **last, **rate.metrics(), **last_val,
             "wall_seconds": round(time.time() - t0, 2),
             "device": jax.devices()[0].device_kind}
   finally:

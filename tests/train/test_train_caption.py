@@ -54,6 +54,10 @@ def test_clip_run_generates_data_validates_and_checkpoints(views, clip_run):
   ck.close()
   rows = read_jsonl(f"{workdir}/metrics.jsonl")
   assert [r["step"] for r in rows if "train/loss" in r] == [4, 8]
+  # The first call's time (compile included) is its own number, not part of the rate.
+  assert [r["step"] for r in rows if "train/steps_per_s" in r] == [8]
+  assert all(r["train/first_call_s"] > 0 and r["train/wall_steps_per_s"] > 0
+             for r in rows if "train/loss" in r)
   assert [r["step"] for r in rows if "val/t2i_R@1" in r] == [8]
   assert os.listdir(f"{workdir}/tb") and os.path.isfile(f"{workdir}/tokenizer/tokenizer.json")
 
@@ -126,7 +130,10 @@ def test_captioner_xe_lowers_the_loss_then_scst_runs(cap_run):
   rows = read_jsonl(f"{workdir}/metrics.jsonl")
   xe = [r["train/xe_loss"] for r in rows if "train/xe_loss" in r]
   assert len(xe) == 6 and xe[-1] < 0.6 * xe[0], xe
+  assert [r["step"] for r in rows if "train/steps_per_s" in r] == [8, 12, 16, 20, 24]
   assert [r["step"] for r in rows if "train/scst_reward" in r] == [26]
+  scst = [r for r in rows if "train/scst_reward" in r][0]
+  assert scst["train/scst_steps_per_s"] > 0 and scst["train/scst_first_call_s"] > 0
   assert [r["step"] for r in rows if "val/cider_d" in r] == [12, 24, 26]
   assert np.isfinite(summary["val/cider_d"]) and summary["val/cider_d"] >= 0
   ck = ckpt_lib.Checkpointer(workdir)

@@ -70,6 +70,9 @@ def test_end_to_end_run_logs_validates_and_checkpoints(first_run):
   ck.close()
   rows = read_jsonl(f"{workdir}/metrics.jsonl")
   assert [r["step"] for r in rows if "train/loss" in r] == [2, 4]
+  # The first rollout + updates (compile included) is timed apart from the steady rate.
+  assert [r["step"] for r in rows if "train/steps_per_s" in r] == [4]
+  assert summary["train/steps_per_s"] > 0 and summary["train/first_call_s"] > 0
   assert [r["step"] for r in rows if "val/mapper_iou" in r] == [4]
   import os
   assert os.listdir(f"{workdir}/tb")  # TensorBoard events written
