@@ -1,4 +1,4 @@
-"""The `jaxplore` command: explore | scene | train | bench (evaluate comes with its part)."""
+"""The `jaxplore` command: explore | scene | data | train | evaluate | plot | bench."""
 from __future__ import annotations
 
 import argparse
@@ -63,6 +63,12 @@ def _train_clip(a):
 
 def _train_captioner(a):
   _train_job("captioner", a)
+
+
+def _plot_curves(a):
+  from jaxplore.report import curves
+  keys = [k for k in a.keys.split(",") if k]
+  print(curves.plot_curves(curves.load_runs(a.runs), a.out, keys or None, title=a.title))
 
 
 def main(argv=None):
@@ -169,6 +175,18 @@ def main(argv=None):
                        "its -nococo suffix)")
   ec.set_defaults(fn=lambda a: __import__("jaxplore.eval.evaluate_captioner",
                                           fromlist=["cli"]).cli(a))
+
+  pl = sub.add_parser("plot", help="pictures of finished runs (curves: learning curves)")
+  plsub = pl.add_subparsers(dest="picture", required=True)
+  pc = plsub.add_parser("curves", help="the metrics.jsonl of training runs as one PNG: a "
+                        "panel per metric, a line per run")
+  pc.add_argument("runs", nargs="+", metavar="RUN",
+                  help="training --workdir folders (or their metrics.jsonl files)")
+  pc.add_argument("--keys", default="",
+                  help="comma-separated metrics (default: every logged metric but timings)")
+  pc.add_argument("--out", default="curves.png", help="PNG path to write")
+  pc.add_argument("--title", default=None, help="figure title")
+  pc.set_defaults(fn=_plot_curves)
 
   b = sub.add_parser("bench", help="throughput benchmarks (see benchmarks/README.md)")
   bsub = b.add_subparsers(dest="target", required=True)

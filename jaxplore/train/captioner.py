@@ -66,6 +66,7 @@ from jaxplore.caption import decode as decode_lib
 from jaxplore.caption import tokenizer as tok_lib
 from jaxplore.caption import train as ctrain
 from jaxplore.caption.cider import CiderD
+from jaxplore.report import curves
 from jaxplore.train import checkpoint as ckpt_lib
 from jaxplore.train import clip as clip_job
 from jaxplore.train.logging import MetricWriter, StepRate
@@ -516,3 +517,4 @@ def train(config: ml_collections.ConfigDict, workdir: str, progress: bool = True
   finally:
     writer.close()
     ckpt.close()
+    curves.write_run_curves(workdir)   # <workdir>/curves.png, also after a NaN stop

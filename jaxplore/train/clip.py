@@ -44,6 +44,7 @@ from tqdm import tqdm
 from jaxplore.caption import clip as clip_lib
 from jaxplore.caption import data as data_lib
 from jaxplore.caption import tokenizer as tok_lib
+from jaxplore.report import curves
 from jaxplore.train import checkpoint as ckpt_lib
 from jaxplore.train.logging import MetricWriter, StepRate
 
@@ -350,3 +351,4 @@ def train(config: ml_collections.ConfigDict, workdir: str, progress: bool = True
   finally:
     writer.close()
     ckpt.close()
+    curves.write_run_curves(workdir)   # <workdir>/curves.png, also after a NaN stop

@@ -38,6 +38,7 @@ from jaxplore.mapping import metrics as metrics_lib
 from jaxplore.mapping import pose as pose_lib
 from jaxplore.mapping import train as train_lib
 from jaxplore.mapping.projection import LocalMapConfig, project_depth
+from jaxplore.report import curves
 from jaxplore.sim.env import EnvConfig, NoiseConfig
 from jaxplore.train import checkpoint as ckpt_lib
 from jaxplore.train.logging import MetricWriter, StepRate
@@ -273,3 +274,4 @@ def train(config: ml_collections.ConfigDict, workdir: str, progress: bool = True
   finally:
     writer.close()
     ckpt.close()
+    curves.write_run_curves(workdir)   # <workdir>/curves.png, also after a NaN stop

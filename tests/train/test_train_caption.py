@@ -60,6 +60,7 @@ def test_clip_run_generates_data_validates_and_checkpoints(views, clip_run):
              for r in rows if "train/loss" in r)
   assert [r["step"] for r in rows if "val/t2i_R@1" in r] == [8]
   assert os.listdir(f"{workdir}/tb") and os.path.isfile(f"{workdir}/tokenizer/tokenizer.json")
+  assert os.path.getsize(f"{workdir}/curves.png") > 0   # the run's learning curves
 
 
 def test_load_clip_rebuilds_the_trained_model(clip_run):
@@ -139,6 +140,7 @@ def test_captioner_xe_lowers_the_loss_then_scst_runs(cap_run):
   ck = ckpt_lib.Checkpointer(workdir)
   assert ck.all_steps() == [12, 24, 26]
   assert ck.read_sidecar(24)["phase"] == "xe" and ck.read_sidecar(26)["phase"] == "scst"
+  assert os.path.getsize(f"{workdir}/curves.png") > 0
   ck.close()
 
 

@@ -76,6 +76,7 @@ def test_end_to_end_run_logs_validates_and_checkpoints(first_run):
   assert [r["step"] for r in rows if "val/mapper_iou" in r] == [4]
   import os
   assert os.listdir(f"{workdir}/tb")  # TensorBoard events written
+  assert os.path.getsize(f"{workdir}/curves.png") > 0   # the run's learning curves
 
 
 def test_wrong_model_for_checkpoint_fails_clearly(first_run):
