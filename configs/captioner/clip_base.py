@@ -9,10 +9,9 @@ As configs/captioner/clip_tiny.py (same data, features, XE and SCST budgets) wit
 model.size="base". Expected time: this budget has not run. The scaled run of
 benchmarks/README.md ("Table 2 of the paper on one GPU") trained 29.1 steps/s of 256 on one
 H100 (aea2234, steady rate, compile apart), 7,440 captions/s, so 30,000 XE steps of 1,080
-are about 73 min;
-SCST's time is not measured. Expected result: not measured at this budget; that scaled run
-(2,000 XE steps of 256, no SCST) reached val CIDEr-D 1.24 and test CIDEr-D 134.2, BLEU-4
-58.4 (beam 3), level with Small's 139.3 / 58.3 at the same budget.
+are about 73 min; SCST's time is not measured. Expected result: not measured at this budget;
+that scaled run (2,000 XE steps of 256, no SCST) reached val CIDEr-D 1.24 and test CIDEr-D
+134.2, BLEU-4 58.4 (beam 3), level with Small's 139.3 / 58.3 at the same budget.
 """
 import os
 

@@ -9,9 +9,9 @@ As configs/captioner/clip_tiny.py (same data, features, XE and SCST budgets) wit
 model.size="small". Expected time: this budget has not run. The scaled run of
 benchmarks/README.md ("Table 2 of the paper on one GPU") trained 65.9 steps/s of 256 on one
 H100 (aea2234, steady rate, compile apart), 16,870 captions/s, so 30,000 XE steps of 1,080
-are about 32 min; SCST's time is not measured. Expected result:
-not measured at this budget; the H100 scaled run (2,000 XE steps of 256, no SCST) reached
-val CIDEr-D 1.31 and test CIDEr-D 139.3, BLEU-4 58.3 (beam 3).
+are about 32 min; SCST's time is not measured. Expected result: not measured at this budget;
+the H100 scaled run (2,000 XE steps of 256, no SCST) reached val CIDEr-D 1.31 and test
+CIDEr-D 139.3, BLEU-4 58.3 (beam 3).
 """
 import os
 

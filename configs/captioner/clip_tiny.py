@@ -15,9 +15,9 @@ runs at the speed of the bare step (Small and Base: 96-98 % of `bench captioner`
 benchmarks/README.md, "Table 2 of the paper on one GPU"). The bench's Tiny step makes 41,319
 captions/s at B=1024 on one H100, so 30,000 steps of 1,080 are about 13 min of XE. (The
 scaled H200 run's 35 steps/s of 256 counted its compile.) SCST's time on a GPU is not
-measured (it is host-bound by the CIDEr-D reward). Expected result: not measured at this budget. The scaled XE-only run scored
-test CIDEr-D 135.4 with beam 3; SCST is expected to raise it (it raises CIDEr-D on the toy
-of tests/caption/test_caption_train.py).
+measured (it is host-bound by the CIDEr-D reward). Expected result: not measured at this
+budget. The scaled XE-only run scored test CIDEr-D 135.4 with beam 3; SCST is expected to
+raise it (it raises CIDEr-D on the toy of tests/caption/test_caption_train.py).
 """
 import ml_collections
 

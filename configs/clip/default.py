@@ -9,11 +9,12 @@ transformer, 512-d embeddings, trained from scratch (no pretrained weights are r
 AdamW (beta2 0.98, wd 0.2), lr 5e-4, 1,000 warm-up steps, cosine decay, batch 256.
 Expected time: this budget has not run. The scaled run of benchmarks/README.md ("Table 2 of
 the paper on one GPU": 800 steps on 4,000 views) trained 15.1 steps/s on one H100 (aea2234,
-steady rate, compile apart), so 20,000 steps are about 22 min of steps; rendering the 21,000 views takes about 32 min on
-2 CPU cores (11 views/s) and less with more --workers. Expected result: not measured at this
-budget. The scaled run reached val i2t R@1 0.052 / R@5 0.146 (t2i 0.037 / 0.180, of 500;
-chance 0.002 / 0.01); captions of different views of one room are near-duplicates, so R@5
-is the more telling number.
+steady rate, compile apart), so 20,000 steps are about 22 min of steps; rendering the 21,000
+views takes about 32 min on 2 CPU cores (11 views/s) and less with more --workers. Expected
+result: not measured at this budget. The scaled runs reached val i2t R@1 0.046 / R@5 0.150
+(t2i 0.048 / 0.188, of 500; chance 0.002 / 0.01) on that H100, and 0.052 / 0.146 (t2i 0.037
+/ 0.180) on an H200 (1caaa4f, same config, seed and data); captions of different views of
+one room are near-duplicates, so R@5 is the more telling number.
 """
 import ml_collections
 
