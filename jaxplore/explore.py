@@ -23,7 +23,8 @@ import jax.numpy as jnp
 import numpy as np
 from tqdm import tqdm
 
-from jaxplore.mapping import geometry, metrics, navigator_maps, pose as pose_lib
+from jaxplore import geometry
+from jaxplore.mapping import metrics, navigator_maps, pose as pose_lib
 from jaxplore.caption import live
 from jaxplore.mapping import registration
 from jaxplore.nav import scripted

@@ -49,7 +49,8 @@ from tqdm.auto import tqdm
 
 from jaxplore import explore
 from jaxplore.bench import common
-from jaxplore.mapping import geometry, navigator_maps
+from jaxplore import geometry
+from jaxplore.mapping import navigator_maps
 from jaxplore.mapping import pose as pose_lib
 from jaxplore.nav import scripted
 from jaxplore.scenes import generate

@@ -30,7 +30,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from jaxplore.mapping import geometry
+from jaxplore import geometry
 from jaxplore.mapping.projection import LocalMapConfig, project_depth
 from jaxplore.mapping.registration import crop_gt_local_map
 from jaxplore.nav import scripted

@@ -50,7 +50,7 @@ import jax
 import jax.numpy as jnp
 from flax import struct
 
-from jaxplore.mapping import geometry
+from jaxplore import geometry
 from jaxplore.mapping.projection import CameraConfig, LocalMapConfig, project_depth
 from jaxplore.mapping.registration import (GlobalMapConfig, global_to_local, init_global_map,
                                            register_local_map)

@@ -47,7 +47,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import nnx
 
-from jaxplore.mapping import geometry
+from jaxplore import geometry
 from jaxplore.mapping.mapper import ConvNormAct, init_functional
 from jaxplore.mapping.projection import LocalMapConfig
 from jaxplore.mapping.registration import warp_local_to_frame

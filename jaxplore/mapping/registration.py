@@ -32,7 +32,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxplore.mapping import geometry
+from jaxplore import geometry
 from jaxplore.mapping.projection import LocalMapConfig, local_cell_centres
 
 Storage = Literal["uint8", "bfloat16", "float32"]

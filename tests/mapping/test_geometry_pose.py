@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 from flax import nnx
 
-from jaxplore.mapping import geometry, pose, projection, registration
+from jaxplore import geometry
+from jaxplore.mapping import pose, projection, registration
 
 
 def test_compose_relative_inverse():

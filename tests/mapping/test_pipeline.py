@@ -11,7 +11,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxplore.mapping import geometry, metrics, navigator_maps as nm, registration as reg
+from jaxplore import geometry
+from jaxplore.mapping import metrics, navigator_maps as nm, registration as reg
 
 generate = pytest.importorskip("jaxplore.scenes.generate")
 env_lib = pytest.importorskip("jaxplore.sim.env")

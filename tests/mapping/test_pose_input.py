@@ -12,7 +12,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxplore.mapping import geometry, navigator_maps as nm, pose as pose_lib
+from jaxplore import geometry
+from jaxplore.mapping import navigator_maps as nm, pose as pose_lib
 from jaxplore.mapping.projection import LocalMapConfig, project_depth
 from jaxplore.mapping.registration import (GlobalMapConfig, global_to_local,
                                            register_local_map)

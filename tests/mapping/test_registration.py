@@ -5,7 +5,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from jaxplore.mapping import geometry, projection, registration as reg
+from jaxplore import geometry
+from jaxplore.mapping import projection, registration as reg
 
 LOCAL = projection.LocalMapConfig(size=5)       # a = 2
 G32 = reg.GlobalMapConfig(size=21, storage="float32")   # c = 10

@@ -36,9 +36,10 @@ def compose(pose: jax.Array, delta: jax.Array) -> jax.Array:
   Returns:
     [..., 3] float32 pose in F; yaw wrapped to [-pi, pi).
   """
-  xy = pose[..., :2] + rotate(delta[..., :2], pose[..., 2])
-  yaw = wrap_angle(pose[..., 2] + delta[..., 2])
-  return jnp.concatenate([xy, yaw[..., None]], axis=-1)
+  c, s = jnp.cos(pose[..., 2]), jnp.sin(pose[..., 2])
+  return jnp.stack([pose[..., 0] + c * delta[..., 0] - s * delta[..., 1],
+                    pose[..., 1] + s * delta[..., 0] + c * delta[..., 1],
+                    wrap_angle(pose[..., 2] + delta[..., 2])], axis=-1)
 
 
 def relative(prev: jax.Array, cur: jax.Array) -> jax.Array:
