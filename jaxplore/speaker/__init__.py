@@ -1,0 +1,28 @@
+"""Speaker policies: per-step, on-device decisions of when the agent captions its view.
+
+    from jaxplore import speaker
+    sp = speaker.parse_speaker("depth:1.5", family="small")
+    state = sp.init()
+    spoke, state = sp.speak(state, speaker.speaker_input(env_state), key)   # one robot
+
+base.py holds the input/state pytrees and reductions, policies.py the speakers (the paper's
+always / depth / objects / activation, and novelty), activation.py the CLIP activation scalar
+and its calibration, registry.py the spec strings and the paper's thresholds per family.
+"""
+from jaxplore.speaker.activation import (PAPER_A, PAPER_ACTIVATION_LOQ, activation_value,
+                                         calibrate_activation)
+from jaxplore.speaker.base import (RELEVANT_FRACTION, SpeakerInput, SpeakerState, init_state,
+                                   mean_depth, relevant_categories, relevant_instances,
+                                   speaker_input)
+from jaxplore.speaker.policies import (Activation, Always, Depth, Novelty, Objects, Speaker,
+                                       speak_over)
+from jaxplore.speaker.registry import (PAPER_THRESHOLDS, SPEAKERS, paper_specs, parse_speaker,
+                                       register)
+
+__all__ = [
+    "PAPER_A", "PAPER_ACTIVATION_LOQ", "PAPER_THRESHOLDS", "RELEVANT_FRACTION", "SPEAKERS",
+    "Activation", "Always", "Depth", "Novelty", "Objects", "Speaker", "SpeakerInput",
+    "SpeakerState", "activation_value", "calibrate_activation", "init_state", "mean_depth",
+    "paper_specs", "parse_speaker", "register", "relevant_categories", "relevant_instances",
+    "speak_over", "speaker_input",
+]
