@@ -5,19 +5,17 @@
         --workdir runs/captioner-clip-tiny
     jaxplore evaluate captioner --checkpoint runs/captioner-clip-tiny --split test --beam 3
 
+The base of configs/captioner/: the other files load this get_config() and override it.
 Data: the CLIP's 20,000 train / 1,000 val views (data/views-224/), 1,000 test views
 generated on first evaluation. Features: the ViT-B/32 CLIP's 7x7 grid tokens (768-d),
 precomputed once on device. XE: LAMB under the Noam schedule with the paper's 6,000 warm-up
 iterations and batch 1,080, 30,000 steps; then SCST for 5,000 steps (Adam 5e-6, batch 80
 images x 5 samples, CIDEr-D reward, mean-of-others baseline).
-Expected time: this budget has not run. XE steps are one compiled scan per log_every, which
-runs at the speed of the bare step (Small and Base: 96-98 % of `bench captioner`, see
-benchmarks/README.md, "Table 2 of the paper on one GPU"). The bench's Tiny step makes 41,319
-captions/s at B=1024 on one H100, so 30,000 steps of 1,080 are about 13 min of XE. (The
-scaled H200 run's 35 steps/s of 256 counted its compile.) SCST's time on a GPU is not
-measured (it is host-bound by the CIDEr-D reward). Expected result: not measured at this
-budget. The scaled XE-only run scored test CIDEr-D 135.4 with beam 3; SCST is expected to
-raise it (it raises CIDEr-D on the toy of tests/caption/test_caption_train.py).
+Expected time: about 13 min of XE on one H100 (`jaxplore bench captioner --size tiny`: 41,319
+captions/s at B=1024; the training loop runs at 96-98 % of the bench's step); SCST's time is
+not measured (it is bound by the host CIDEr-D reward). Expected result: not measured at this
+budget; 2,000 XE steps of 256 reach test CIDEr-D 135.4 with beam 3 (benchmarks/README.md,
+"Table 2 of the paper on one GPU"), and SCST is expected to raise it.
 """
 import ml_collections
 
@@ -26,7 +24,7 @@ def get_config() -> ml_collections.ConfigDict:
   c = ml_collections.ConfigDict()
   c.seed = 0
   c.clip_workdir = "runs/clip"
-  c.features = "grid"
+  c.features = "grid"          # "grid" | "region"
   c.feature_chunk = 250
   c.batch_size = 1080
   c.log_every = 100
@@ -50,17 +48,18 @@ def get_config() -> ml_collections.ConfigDict:
   c.region.max_objects = 8
 
   c.model = ml_collections.ConfigDict()
-  c.model.size = "tiny"
+  c.model.size = "tiny"        # the paper's preset; the non-zero keys below override it
   c.model.d_model = 0          # 0: the preset's
   c.model.num_heads = 0
   c.model.dec_layers = 0
   c.model.enc_layers = 0
   c.model.max_len = 24
-  c.model.dtype = "bfloat16"   # compute dtype on the GPU (tensor cores); parameters, logits and softmax stay float32
+  # Compute dtype on the GPU (tensor cores); parameters, logits and softmax stay float32.
+  c.model.dtype = "bfloat16"
 
   c.xe = ml_collections.ConfigDict()
   c.xe.steps = 30_000
-  c.xe.warmup_steps = 6_000
+  c.xe.warmup_steps = 6_000    # the paper's; capped at warmup_fraction * steps
   c.xe.warmup_fraction = 0.2
   c.xe.lr_scale = 1.0
   c.xe.weight_decay = 0.0
@@ -68,14 +67,14 @@ def get_config() -> ml_collections.ConfigDict:
   c.xe.grad_clip = 1.0
 
   c.scst = ml_collections.ConfigDict()
-  c.scst.steps = 5_000
+  c.scst.steps = 5_000         # 0 skips SCST
   c.scst.batch_size = 80
   c.scst.num_samples = 5
-  c.scst.baseline = "mean"
+  c.scst.baseline = "mean"     # "greedy" | "mean"
   c.scst.lr = 5e-6
   c.scst.temperature = 1.0
 
   c.val = ml_collections.ConfigDict()
-  c.val.max_images = 0
+  c.val.max_images = 0         # 0 = all val views
   c.val.chunk = 250
   return c.lock()

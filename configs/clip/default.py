@@ -2,19 +2,18 @@
 
     jaxplore train clip --config configs/clip/default.py --workdir runs/clip
 
+The base of configs/clip/: configs/clip/tiny.py loads this get_config() and overrides it.
 Data: 20,000 train / 1,000 val described views (small apartments, 224x224, 5 captions
-each), generated into data/views-224/ on first use (`jaxplore data views`; minutes on a
-GPU). Model: ViT-B/32 image tower (12 layers, 768 wide) and CLIP's 12-layer 512-wide text
-transformer, 512-d embeddings, trained from scratch (no pretrained weights are reachable):
-AdamW (beta2 0.98, wd 0.2), lr 5e-4, 1,000 warm-up steps, cosine decay, batch 256.
-Expected time: this budget has not run. The scaled run of benchmarks/README.md ("Table 2 of
-the paper on one GPU": 800 steps on 4,000 views) trained 15.1 steps/s on one H100 (aea2234,
-steady rate, compile apart), so 20,000 steps are about 22 min of steps; rendering the 21,000
-views takes about 32 min on 2 CPU cores (11 views/s) and less with more --workers. Expected
-result: not measured at this budget. The scaled runs reached val i2t R@1 0.046 / R@5 0.150
-(t2i 0.048 / 0.188, of 500; chance 0.002 / 0.01) on that H100, and 0.052 / 0.146 (t2i 0.037
-/ 0.180) on an H200 (1caaa4f, same config, seed and data); captions of different views of
-one room are near-duplicates, so R@5 is the more telling number.
+each), generated into data/views-224/ on first use (`jaxplore data views`). Model: ViT-B/32
+image tower (12 layers, 768 wide) and CLIP's 12-layer 512-wide text transformer, 512-d
+embeddings, trained from scratch (no pretrained weights are reachable): AdamW (beta2 0.98,
+wd 0.2), lr 5e-4, 1,000 warm-up steps, cosine decay, batch 256.
+Expected time: about 22 min of steps on one H100 (15.1 steps/s in the training loop), plus
+rendering the 21,000 views: about 32 min on 2 CPU cores (11 views/s), less with more
+--workers or a GPU. Expected result: not measured at this budget; 800 steps on 4,000 views
+reach val i2t R@1 about 0.05, R@5 about 0.15 (t2i 0.04-0.05 / 0.18-0.19, of 500; chance
+0.002 / 0.01; benchmarks/README.md, "Table 2 of the paper on one GPU"). Captions of
+different views of one room are near-duplicates, so R@5 is the more telling number.
 """
 import ml_collections
 

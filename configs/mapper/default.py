@@ -2,14 +2,14 @@
 
     jaxplore train mapper --config configs/mapper/default.py --workdir runs/mapper
 
+The base of configs/mapper/: the other files load this get_config() and override it.
 Data: 32 robots on 32 small train apartments, scripted explorer, LoCoBot noise; each
 rollout of 16 steps gives 512 samples = 16 Adam steps of 32 (lr 1e-3, the paper's).
-Expected time: this budget has not run (the rollout and the update are one compiled program
-each, compilation a few minutes). The shipped half-width run (configs/mapper/half.py,
-weights/mapper/MANIFEST.json) trained 13.4 steps/s of 64 on one H200, rollouts included;
-that is over its 300 s of wall clock, compile and validation included (the steady rate,
-logged since as train/steps_per_s, is higher).
-Expected result: not measured at this budget. The half-width run reached val/mapper_iou 0.53
+Expected time: a few minutes of compilation (the rollout and the update are one compiled
+program each), then the steps; not measured at this width. The half-width run
+(configs/mapper/half.py, a quarter of the FLOPs per sample) trains 13.4 steps/s of 64 on
+one H200 (weights/mapper/MANIFEST.json).
+Expected result: not measured at this budget. The half-width run reaches val/mapper_iou 0.53
 against val/projection_iou 0.09 (the mapper anticipates unseen cells), and
 val/pose_trans_err_cm 1.17 against val/odometry_trans_err_cm 1.26.
 """

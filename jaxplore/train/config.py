@@ -2,6 +2,9 @@
 
     cfg = load_config("configs/mapper/tiny.py", ["--config.optim.learning_rate=3e-4"])
 
+Config files derive from one base per family (`load_base`: configs/mapper/default.py,
+configs/clip/default.py, configs/captioner/clip_tiny.py) and override what differs.
+
 No absl flags: the file is imported with importlib and its `get_config()` called; each
 override must name an existing key (an unknown key is refused with the valid keys at that
 level) and its value is parsed to the type of the current value (int, float, bool, str,
@@ -30,6 +33,21 @@ def load_config_file(path: str) -> ml_collections.ConfigDict:
   if not isinstance(cfg, ml_collections.ConfigDict):
     raise ValueError(f"{path}: get_config() must return an ml_collections.ConfigDict")
   return cfg
+
+
+def load_base(config_file: str, name: str) -> ml_collections.ConfigDict:
+  """get_config() of the config file `name` next to `config_file`, unlocked to override.
+
+      def get_config():              # in configs/mapper/tiny.py
+        c = load_base(__file__, "default.py")
+        c.total_steps = 8
+        return c.lock()
+
+  Config files are loaded by path, not imported as a package, so a config finds its base by
+  its own `__file__`: this works from any working directory.
+  """
+  here = os.path.dirname(os.path.abspath(config_file))
+  return load_config_file(os.path.join(here, name)).unlock()
 
 
 def _parse(name: str, text: str, current):
