@@ -9,9 +9,10 @@ ICRA 2023, Sec. III-C and IV-B:
     to d dims, is >= A (`activation.py` computes it with our CLIP and calibrates A).
 Beyond the paper:
   - novelty: caption when the view holds relevant object categories (or a room type) that
-    the episode's captions have not mentioned yet, optionally gated by depth. Every repeated
-    mention lowers ED-S's IoU(N, O) (N keeps duplicates), so a speaker that remembers what it
-    said should reach a higher ED-S with fewer captions.
+    the episode's captions have not mentioned yet, optionally gated by depth. A repeated
+    mention adds nothing to ED-S's IoU(N, O) but can add a wrong noun to N and a weak view to
+    the mean CLIP-S, and raises Div; a speaker that remembers what it said should cover the
+    same landmarks with far fewer captions, each at a view that shows something new.
 
 Each speaker is a frozen (hashable) dataclass of its thresholds with
 `speak(state, inputs, key) -> (spoke [] bool, state)`, pure, for one robot; `jax.vmap` it for
