@@ -11,9 +11,9 @@ and its calibration, registry.py the spec strings and the paper's thresholds per
 """
 from jaxplore.speaker.activation import (PAPER_A, PAPER_ACTIVATION_LOQ, activation_value,
                                          calibrate_activation)
-from jaxplore.speaker.base import (RELEVANT_FRACTION, SpeakerInput, SpeakerState, init_state,
-                                   mean_depth, relevant_categories, relevant_instances,
-                                   speaker_input)
+from jaxplore.speaker.base import (RELEVANT_FRACTION, SpeakerInput, SpeakerState,
+                                   category_area, init_state, mean_depth, nameable_categories,
+                                   relevant_categories, relevant_instances, speaker_input)
 from jaxplore.speaker.policies import (Activation, Always, Depth, Novelty, Objects, Speaker,
                                        speak_over)
 from jaxplore.speaker.registry import (PAPER_THRESHOLDS, SPEAKERS, paper_specs, parse_speaker,
@@ -22,7 +22,8 @@ from jaxplore.speaker.registry import (PAPER_THRESHOLDS, SPEAKERS, paper_specs, 
 __all__ = [
     "PAPER_A", "PAPER_ACTIVATION_LOQ", "PAPER_THRESHOLDS", "RELEVANT_FRACTION", "SPEAKERS",
     "Activation", "Always", "Depth", "Novelty", "Objects", "Speaker", "SpeakerInput",
-    "SpeakerState", "activation_value", "calibrate_activation", "init_state", "mean_depth",
+    "SpeakerState", "activation_value", "calibrate_activation", "category_area", "init_state",
+    "mean_depth", "nameable_categories",
     "paper_specs", "parse_speaker", "register", "relevant_categories", "relevant_instances",
     "speak_over", "speaker_input",
 ]

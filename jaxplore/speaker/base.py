@@ -57,7 +57,7 @@ class SpeakerState:
     spoken: [] int32 times the speaker fired (the episode's Loq numerator).
     last_spoken: [] int32 step index of the last caption, -1 before the first.
     said_categories: [NUM_CATEGORIES] bool object categories the episode's captions are
-      taken to have mentioned (set when the speaker fires, from the view's relevant objects).
+      taken to have mentioned (set when the speaker fires, from `Speaker.said` of the view).
     said_rooms: [NUM_ROOM_TYPES] bool room types taken as mentioned (the robot's room when
       the speaker fired).
   """
@@ -76,15 +76,16 @@ def init_state() -> SpeakerState:
 
 
 def record(state: SpeakerState, spoke: jax.Array, inputs: SpeakerInput,
-           fraction: float = RELEVANT_FRACTION) -> SpeakerState:
+           said: jax.Array) -> SpeakerState:
   """Advances the state by one step; where `spoke`, marks the view's landmarks as said.
 
-  The said masks are the speaker's guess at what the caption will mention: the categories of
-  the relevant objects in view and the robot's room (the captioner names the room and the
-  most visible objects; the true nouns are only known after decoding, off the device).
+  Args:
+    said: [NUM_CATEGORIES] bool, the object categories a caption of this view is taken to
+      name (the speaker's guess; the true nouns are only known after decoding, off the
+      device). The robot's room is marked too: the captioner names the room it stands in.
   """
   spoke = jnp.asarray(spoke, bool)
-  cats = relevant_categories(inputs, fraction)
+  cats = said
   rooms = room_one_hot(inputs.room)
   return SpeakerState(
       steps=state.steps + 1,
@@ -118,6 +119,25 @@ def relevant_categories(inputs: SpeakerInput, fraction: float = RELEVANT_FRACTIO
   rel = relevant_instances(inputs, fraction)
   cat = jnp.clip(inputs.instance_category, 0, NUM_CATEGORIES - 1)
   return jnp.zeros(NUM_CATEGORIES, bool).at[cat].max(rel)
+
+
+def category_area(inputs: SpeakerInput, fraction: float) -> jax.Array:
+  """[NUM_CATEGORIES] float32 image fraction of each object category, summed over its
+  instances that cover >= `fraction` each (structural categories are 0)."""
+  keep = relevant_instances(inputs, fraction)
+  cat = jnp.clip(inputs.instance_category, 0, NUM_CATEGORIES - 1)
+  return jnp.zeros(NUM_CATEGORIES, jnp.float32).at[cat].add(
+      jnp.where(keep, inputs.visible_fraction, 0.0))
+
+
+def nameable_categories(inputs: SpeakerInput, fraction: float, max_mentions: int) -> jax.Array:
+  """[NUM_CATEGORIES] bool: the <= max_mentions most visible categories whose instances
+  cover >= `fraction` each: the object groups a describer-style caption names
+  (`caption.describe.describe` mentions the `max_objects` most visible groups)."""
+  area = category_area(inputs, fraction)
+  _, top = jax.lax.top_k(area, max_mentions)
+  picked = jnp.zeros(NUM_CATEGORIES, bool).at[top].set(True)
+  return picked & (area > 0)
 
 
 def room_one_hot(room: jax.Array) -> jax.Array:

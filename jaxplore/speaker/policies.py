@@ -8,11 +8,12 @@ ICRA 2023, Sec. III-C and IV-B:
   - activation: caption when the mean of the CNN visual encoder's last feature map, projected
     to d dims, is >= A (`activation.py` computes it with our CLIP and calibrates A).
 Beyond the paper:
-  - novelty: caption when the view holds relevant object categories (or a room type) that
-    the episode's captions have not mentioned yet, optionally gated by depth. A repeated
-    mention adds nothing to ED-S's IoU(N, O) but can add a wrong noun to N and a weak view to
-    the mean CLIP-S, and raises Div; a speaker that remembers what it said should cover the
-    same landmarks with far fewer captions, each at a view that shows something new.
+  - novelty: caption when the view shows object categories a caption would name (or a room
+    type) that the episode's captions have not mentioned yet, optionally gated by depth.
+    A repeated mention adds nothing to ED-S's IoU(N, O) but can add a wrong noun to N and a
+    weak view to the mean CLIP-S, and raises Div; a speaker that remembers what it said
+    should cover the same landmarks with far fewer captions, each at a view that shows
+    something new.
 
 Each speaker is a frozen (hashable) dataclass of its thresholds with
 `speak(state, inputs, key) -> (spoke [] bool, state)`, pure, for one robot; `jax.vmap` it for
@@ -26,6 +27,7 @@ from typing import ClassVar
 import jax
 import jax.numpy as jnp
 
+from jaxplore.caption import views as views_lib
 from jaxplore.speaker import base
 from jaxplore.speaker.base import SpeakerInput, SpeakerState
 
@@ -49,6 +51,11 @@ class Speaker:
   def fires(self, state: SpeakerState, inputs: SpeakerInput) -> jax.Array:
     raise NotImplementedError
 
+  def said(self, inputs: SpeakerInput) -> jax.Array:
+    """[NUM_CATEGORIES] bool categories a caption of this view is taken to name (the
+    memory's update when the speaker fires): the relevant objects' categories."""
+    return base.relevant_categories(inputs, self.fraction)
+
   def speak(self, state: SpeakerState, inputs: SpeakerInput,
             key: jax.Array | None = None) -> tuple[jax.Array, SpeakerState]:
     """One step: (spoke [] bool, next state). Pure and jittable; vmap for a batch.
@@ -60,7 +67,7 @@ class Speaker:
     """
     del key
     spoke = jnp.asarray(self.fires(state, inputs), bool)
-    return spoke, base.record(state, spoke, inputs, self.fraction)
+    return spoke, base.record(state, spoke, inputs, self.said(inputs))
 
   @property
   def spec(self) -> str:
@@ -130,42 +137,54 @@ class Activation(Speaker):
     return f"activation:{fmt(self.min_activation)}"
 
 
+# The described-views captions the captioner learns from name an object group when its
+# instances cover >= min_fraction of the image, and at most max_objects groups per caption.
+_VIEWS = views_lib.ViewsConfig()
+
+
 @dataclasses.dataclass(frozen=True)
 class Novelty(Speaker):
   """Speaks when the view shows landmarks the episode's captions have not mentioned yet.
 
-  Fires when the mean depth is >= min_depth (0 = no gate) and either
-    - at least `min_new` relevant object categories in view are not yet in the memory, or
-    - `rooms` is on, the robot's room type is known and not yet in the memory, and at least
-      one relevant object is in view (so a new room is described with something in it, not
-      as a bare wall).
-  When it fires, the view's relevant categories and its room enter the memory
-  (`base.record`), so the next caption needs something new again.
+  A caption of a view is taken to name its room and its `max_mentions` most visible object
+  categories whose instances cover >= `fraction` of the image each (what our captioner's
+  training captions name: `caption.views.ViewsConfig` min_fraction 0.015, max_objects 3).
+  The speaker fires when the mean depth is >= min_depth (0 = no gate) and either
+    - at least `min_new` of those nameable categories are not yet in the memory, or
+    - `rooms` is on, the robot's room type is known and not yet in the memory, and the view
+      shows a nameable object (a new room is described with something in it, not as a wall).
+  When it fires, the nameable categories and the room enter the memory (`base.record`), so
+  the next caption needs something new again.
 
   Attributes:
-    min_new: new relevant object categories needed (>= 1).
+    min_new: new nameable object categories needed (>= 1).
     min_depth: depth gate, metres (0 = off).
     rooms: count an unmentioned room type as new.
-    fraction: image fraction that makes an object relevant.
+    fraction: image fraction an instance must cover to be nameable.
+    max_mentions: object categories a caption names at most.
   """
   min_new: int = 1
   min_depth: float = 0.0
   rooms: bool = True
-  fraction: float = base.RELEVANT_FRACTION
+  fraction: float = _VIEWS.min_fraction
+  max_mentions: int = _VIEWS.max_objects
   name: ClassVar[str] = "novelty"
 
+  def said(self, inputs):
+    return base.nameable_categories(inputs, self.fraction, self.max_mentions)
+
   def fires(self, state, inputs):
-    cats = base.relevant_categories(inputs, self.fraction)
+    cats = self.said(inputs)
     new_objects = jnp.sum(cats & ~state.said_categories)
     room_new = jnp.any(base.room_one_hot(inputs.room) & ~state.said_rooms)
-    any_object = jnp.any(cats)
-    new = (new_objects >= self.min_new) | (self.rooms & room_new & any_object)
+    new = (new_objects >= self.min_new) | (self.rooms & room_new & jnp.any(cats))
     return new & (base.mean_depth(inputs.depth) >= self.min_depth)
 
   @property
   def spec(self) -> str:
     return (f"novelty:min_new={self.min_new},min_depth={fmt(self.min_depth)},"
-            f"rooms={int(self.rooms)},fraction={fmt(self.fraction)}")
+            f"rooms={int(self.rooms)},fraction={fmt(self.fraction)},"
+            f"max_mentions={self.max_mentions}")
 
 
 def speak_over(speaker: Speaker, inputs: SpeakerInput, key: jax.Array,

@@ -91,6 +91,7 @@ _RANGES: dict[str, tuple[Callable[[object], bool], str]] = {
     "min_objects": (lambda v: v >= 1, ">= 1 object"),
     "min_new": (lambda v: v >= 1, ">= 1 new category"),
     "fraction": (lambda v: 0 < v <= 1, "in (0, 1] of the image"),
+    "max_mentions": (lambda v: 1 <= v <= 8, "in 1..8 categories"),
 }
 
 

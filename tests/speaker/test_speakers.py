@@ -97,21 +97,43 @@ def test_novelty_speaks_on_unmentioned_landmarks():
       make_input(fractions=[(BED, 0.4), (CHAIR, 0.2)], room=KITCHEN),     # nothing new
       make_input(fractions=[(SOFA, 0.4)], room=-1, depth=0.5),            # new: sofa
   ]
-  pattern, state = fire_pattern(S.parse_speaker("novelty"), views)
+  relevant_only = "novelty:fraction=0.1"            # nameable = relevant (>= 10 %) here
+  pattern, state = fire_pattern(S.parse_speaker(relevant_only), views)
   assert pattern == [True, False, False, True, False, True, False, True]
   said = set(np.flatnonzero(np.asarray(state.said_categories)).tolist())
   assert said == {CHAIR, BED, SOFA}
   assert set(np.flatnonzero(np.asarray(state.said_rooms)).tolist()) == {BEDROOM, KITCHEN}
   # Rooms off: the kitchen view with the already-said chair stays quiet.
-  no_rooms = S.parse_speaker("novelty:rooms=0")
+  no_rooms = S.parse_speaker(relevant_only + ",rooms=0")
   assert fire_pattern(no_rooms, views)[0] == [True, False, False, True, False, False, False,
                                               True]
   # Depth gate: the last (0.5 m) view is too close.
-  gated = S.parse_speaker("novelty:min_new=1,min_depth=1.0")
+  gated = S.parse_speaker(relevant_only + ",min_new=1,min_depth=1.0")
   assert fire_pattern(gated, views)[0] == [True, False, False, True, False, True, False, False]
   # Two new categories at once needed: only the chair-and-bed view has them.
-  two = S.parse_speaker("novelty:min_new=2,rooms=false")
+  two = S.parse_speaker(relevant_only + ",min_new=2,rooms=false")
   assert fire_pattern(two, views)[0] == [False, False, False, True, False, False, False, False]
+
+
+def test_novelty_default_names_what_a_caption_would():
+  sp = S.parse_speaker("novelty")
+  assert (sp.fraction, sp.max_mentions) == (0.015, 3)   # the described views' settings
+  lamp, plant, tv = (catalog.CATEGORY_ID[n] for n in ("lamp", "potted plant", "tv"))
+  five = [(CHAIR, 0.3), (BED, 0.2), (SOFA, 0.1), (lamp, 0.05), (plant, 0.02)]
+  views = [
+      make_input(fractions=[(CHAIR, 0.014)]),        # too small to be named
+      make_input(fractions=five),                    # names chair, bed, sofa (top 3)
+      make_input(fractions=five),                    # same view: nothing new
+      make_input(fractions=[(lamp, 0.05), (plant, 0.02), (CHAIR, 0.3)]),  # lamp, plant new
+      make_input(fractions=[(tv, 0.01), (tv, 0.01)]),  # two small TVs: each under 1.5 %
+  ]
+  pattern, state = fire_pattern(sp, views)
+  assert pattern == [False, True, False, True, False]
+  said = set(np.flatnonzero(np.asarray(state.said_categories)).tolist())
+  assert said == {CHAIR, BED, SOFA, lamp, plant}
+  area = S.base.category_area(make_input(fractions=[(CHAIR, 0.2), (CHAIR, 0.1), (BED, 0.01)]),
+                              0.015)
+  assert float(area[CHAIR]) == pytest.approx(0.3) and float(area[BED]) == 0.0
 
 
 def test_vmapped_batch_matches_single_and_does_not_recompile():
