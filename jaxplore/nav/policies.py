@@ -79,8 +79,8 @@ def pool_bins(size: int, grid: int) -> tuple[np.ndarray, np.ndarray]:
   """Adaptive pooling bins of `size` cells into `grid`: (start [grid], end [grid]) int.
 
   Bin i covers cells [floor(i * size / grid), ceil((i + 1) * size / grid)), PyTorch's
-  `adaptive_max_pool2d` rule: the bins cover every cell and overlap by one where size / grid
-  is not an integer.
+  `adaptive_max_pool2d` rule: the bins cover every cell, and neighbours share one cell where
+  the boundary i * size / grid is not an integer.
   """
   i = np.arange(grid)
   start = (i * size) // grid

@@ -103,3 +103,20 @@ def test_bad_shapes_raise():
     gae(r, r[:3], r > 0, r > 0, np.zeros(3), 0.99, 0.95)
   with pytest.raises(ValueError, match="gamma"):
     gae(r, r, r > 0, r > 0, np.zeros(3), 1.5, 0.95)
+
+
+def test_time_limit_fixed_point():
+  # Reward 1 every step, episodes cut by the time limit every 5 steps: the true value is
+  # 1 / (1 - gamma) everywhere. With it as the critic, bootstrapped truncations leave every
+  # advantage at 0; treating the time-outs as terminations would not.
+  gamma, T, B = 0.9, 20, 2
+  v_star = 1.0 / (1.0 - gamma)
+  r = np.ones((T, B), np.float32)
+  v = np.full((T, B), v_star, np.float32)
+  trunc = np.zeros((T, B), bool)
+  trunc[4::5] = True
+  adv, ret = gae(r, v, trunc, trunc, np.full(B, v_star), gamma, 0.95, truncation_values=v)
+  np.testing.assert_allclose(adv, 0.0, atol=1e-4)
+  np.testing.assert_allclose(ret, v_star, rtol=1e-5)
+  adv_term, _ = gae(r, v, trunc, np.zeros_like(trunc), np.full(B, v_star), gamma, 0.95)
+  assert float(adv_term[4, 0]) == pytest.approx(1.0 - v_star)
