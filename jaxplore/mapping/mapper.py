@@ -15,7 +15,11 @@ GroupNorm everywhere (no batch statistics), so parameters are the only state: th
 used functionally (`nnx.split` once, `nnx.merge` inside jit) and is safe under `jax.vmap`.
 
 Output: logits [B, L, L, 2] in the `projection` local-map convention (agent at the centre
-cell looking up the rows); sigmoid gives (obstacle, explored) probabilities.
+cell looking up the rows); sigmoid gives (obstacle, explored) probabilities. The mapper is
+trained on the anticipation region R only (`projection.anticipation_region`, computed from
+the same depth projection, so it is known at deployment; `registration.anticipation_target`)
+and, with `MapperConfig.mask_output` (default), outputs UNKNOWN_LOGIT on both channels
+outside R: probabilities (0, 0), "no information", which registration never writes.
 """
 from __future__ import annotations
 
@@ -28,7 +32,11 @@ import jax.numpy as jnp
 import optax
 from flax import nnx
 
-from jaxplore.mapping.projection import CameraConfig, LocalMapConfig, project_depth
+from jaxplore.mapping.projection import (CameraConfig, LocalMapConfig,
+                                         anticipation_region_from_projection, project_depth)
+
+# Logit the mapper reports outside its region: sigmoid = 2e-9, 0 in every map storage.
+UNKNOWN_LOGIT = -20.0
 
 
 @dataclasses.dataclass(frozen=True)
@@ -40,6 +48,9 @@ class MapperConfig:
   camera: CameraConfig = CameraConfig()
   local: LocalMapConfig = LocalMapConfig()
   dtype: str = "float32"   # compute dtype ("bfloat16" on GPU); parameters stay float32
+  # Outside the anticipation region R the output is UNKNOWN_LOGIT (module docstring); the
+  # loss never sees those cells, so what the network would say there is untrained.
+  mask_output: bool = True
 
   def channels(self, n: int) -> int:
     return max(4, int(round(n * self.width)))
@@ -181,7 +192,8 @@ class Mapper(nnx.Module):
         no return (or [H, W]).
 
     Returns:
-      [B, L, L, 2] float32 logits (obstacle, explored); [L, L, 2] for unbatched inputs.
+      [B, L, L, 2] float32 logits (obstacle, explored); [L, L, 2] for unbatched inputs;
+      UNKNOWN_LOGIT outside the anticipation region with cfg.mask_output.
     """
     cfg = self.cfg
     single = rgb.ndim == 3
@@ -198,43 +210,46 @@ class Mapper(nnx.Module):
     fd = self.depth_enc(ego)
     fused = [fuse(jnp.concatenate([a, b], axis=-1)) for fuse, a, b in zip(self.fuse, fr, fd)]
     logits = self.dec(fused)[:, lo:lo + L, lo:lo + L].astype(jnp.float32)
+    if cfg.mask_output:
+      region = anticipation_region_from_projection(ego[:, lo:lo + L, lo:lo + L, 1],
+                                                   cfg.camera, cfg.local)
+      logits = jnp.where(region[..., None], logits, UNKNOWN_LOGIT)
     return logits[0] if single else logits
 
 
-def mapper_loss(logits: jax.Array, gt_local: jax.Array, gt_mask: jax.Array,
+def mapper_loss(logits: jax.Array, target: jax.Array, mask: jax.Array,
                 occupied_weight: float = 1.0) -> tuple[jax.Array, dict[str, jax.Array]]:
-  """OccAnt per-cell binary cross-entropy against ground-truth local maps.
+  """Per-cell binary cross-entropy on the anticipation region (Occupancy Anticipation).
 
-  Targets (`registration.crop_gt_local_map` with the true pose): channel 0 = 1 on obstacle
-  cells, channel 1 = 1 on inside-the-apartment cells, over the WHOLE L x L window (seen or
-  not: that is what makes the mapper anticipate). Masks:
-    * obstacle BCE: averaged over cells with gt_mask = 1 (inside the apartment; outside,
-      "obstacle or not" is undefined);
-    * explored BCE: averaged over all cells, so that the mapper learns where the apartment
-      ends (with a mask, target 1 everywhere would teach it to mark beyond the outer walls
-      explored).
-  Averages run over the batch and cells together (sum / count); an all-zero mask gives 0.
-  `occupied_weight` multiplies the obstacle BCE of cells whose target is 1 (the count in
-  the denominator stays the cell count): obstacles are ~10 % of the cells inside an
-  apartment, and with weight 1 a small mapper learns to call almost nothing occupied
-  (benchmarks/README.md, "why the CPU mapper loses IoU on small").
+  Target and mask (`registration.anticipation_target`, true occupancy at the TRUE pose):
+  the mask is the anticipation region R (FOV wedge within reach, walls ignored, plus the
+  depth projection, dilated, in front of the agent); in R the target is (1, 1) on obstacle
+  cells, (0, 1) on free cells and (1, 0) outside the apartment ("not free, not explored").
+  Both channels' BCE are averaged over the cells with mask = 1 only (sum / count over the
+  batch and cells together; an all-zero mask gives 0): cells outside R have no target.
+  `occupied_weight` multiplies the obstacle BCE of the apartment's obstacle cells (target
+  (1, 1); the count in the denominator stays the cell count): obstacles are ~10 % of the
+  cells inside an apartment, and with weight 1 a small mapper learns to call almost nothing
+  occupied (benchmarks/README.md, "why the CPU mapper loses IoU on small"). Cells outside
+  the apartment keep weight 1.
 
   Args:
     logits: [B, L, L, 2] float32 mapper output.
-    gt_local: [B, L, L, 2] float32 in {0, 1} (soft targets in [0, 1] work too).
-    gt_mask: [B, L, L] float32 in {0, 1}.
-    occupied_weight: weight (> 0) of obstacle-target cells in the obstacle BCE.
+    target: [B, L, L, 2] float32 in {0, 1} (soft targets in [0, 1] work too).
+    mask: [B, L, L] float32 in {0, 1}.
+    occupied_weight: weight (> 0) of apartment obstacle cells in the obstacle BCE.
 
   Returns:
-    loss: [] float32 = occupancy BCE + explored BCE.
+    loss: [] float32 = obstacle BCE + explored BCE.
     aux: {'occ_bce', 'exp_bce'} [] float32.
   """
-  bce = optax.sigmoid_binary_cross_entropy(logits, gt_local)
-  mask = gt_mask.astype(jnp.float32)
-  occ_target = gt_local[..., 0]
-  cell_weight = mask * (1.0 + (occupied_weight - 1.0) * occ_target)
-  occ = jnp.sum(bce[..., 0] * cell_weight) / jnp.maximum(jnp.sum(mask), 1.0)
-  exp = jnp.mean(bce[..., 1])
+  bce = optax.sigmoid_binary_cross_entropy(logits, target)
+  mask = mask.astype(jnp.float32)
+  count = jnp.maximum(jnp.sum(mask), 1.0)
+  wall = target[..., 0] * target[..., 1]
+  cell_weight = mask * (1.0 + (occupied_weight - 1.0) * wall)
+  occ = jnp.sum(bce[..., 0] * cell_weight) / count
+  exp = jnp.sum(bce[..., 1] * mask) / count
   return occ + exp, {"occ_bce": occ, "exp_bce": exp}
 
 

@@ -29,10 +29,24 @@ Labels (OccAnt's geometric ego map, Ramakrishnan et al. 2020, with its height th
     floor: they mark the cell explored but not occupied.
   Rays are not traced: cells between the camera and a hit stay unknown unless a floor point
   lands in them (as in OccAnt); anticipation of the rest is the mapper's job.
+
+Anticipation region R (`anticipation_region`; Occupancy Anticipation's "FOV + depth
+projection, dilated" mask, Ramakrishnan et al. 2020, with walls ignored). A cell is in R if
+  * its centre lies in the camera's horizontal field of view on the floor, walls ignored:
+    0 <= forward <= target_range and |left| <= forward * tan(hfov / 2) (the FOV wedge; the
+    default range reaches the local map's forward edge, a * cell_size = 2.5 m for L = 101),
+    or it is explored by the depth projection above,
+  * after a dilation of that union by `target_dilation` cells (Chebyshev: a square of side
+    2 * target_dilation + 1; OccAnt dilates twice with a 5 x 5 kernel, i.e. by 4 cells),
+  * and it is not behind the agent: forward >= 0 (rows 0..a).
+R depends on the depth image only (no ground truth), so it is known at deployment: the
+mapper is trained on R (`registration.anticipation_target`, `mapper.mapper_loss`) and reports
+"unknown" outside it (`mapper.Mapper`).
 """
 from __future__ import annotations
 
 import dataclasses
+import math
 
 import jax
 import jax.numpy as jnp
@@ -53,6 +67,10 @@ class LocalMapConfig:
   obstacle_max_height: float = 1.5   # metres above the floor (OccAnt HEIGHT_THRESH[1])
   obstacle_min_points: int = 1       # points in the band needed to call a cell occupied
   explored_min_points: int = 1       # valid points needed to call a cell explored
+  # Anticipation region R (module docstring): the FOV wedge's reach, metres ahead (None: the
+  # local map's forward edge), and the dilation of wedge + projection, cells.
+  target_range: float | None = None
+  target_dilation: int = 4
 
   def __post_init__(self):
     if self.size % 2 != 1 or self.size < 3:
@@ -60,11 +78,22 @@ class LocalMapConfig:
                        f"centre cell); got {self.size}")
     if not self.cell_size > 0:
       raise ValueError(f"LocalMapConfig.cell_size must be > 0 metres; got {self.cell_size}")
+    if self.target_range is not None and not self.target_range > 0:
+      raise ValueError(f"LocalMapConfig.target_range must be > 0 metres or None (the "
+                       f"window's forward edge); got {self.target_range}")
+    if self.target_dilation < 0:
+      raise ValueError(f"LocalMapConfig.target_dilation must be >= 0 cells; got "
+                       f"{self.target_dilation}")
 
   @property
   def centre(self) -> int:
     """Row and column index a of the agent's cell."""
     return self.size // 2
+
+  @property
+  def reach(self) -> float:
+    """The FOV wedge's forward reach, metres: target_range, or the window's forward edge."""
+    return self.centre * self.cell_size if self.target_range is None else self.target_range
 
 
 def local_cell_centres(cfg: LocalMapConfig) -> tuple[np.ndarray, np.ndarray]:
@@ -145,3 +174,57 @@ def project_depth(depth: jax.Array, camera: CameraConfig = CameraConfig(),
   """
   points, valid = depth_to_points(depth, camera)
   return project_points(points, valid, cfg)
+
+
+def fov_wedge(camera: CameraConfig, cfg: LocalMapConfig) -> np.ndarray:
+  """[L, L] bool: local cells whose centre is in the camera's floor FOV within reach.
+
+  0 <= forward <= cfg.reach and |left| <= forward * tan(hfov / 2); walls are ignored (module
+  docstring, "Anticipation region"). A numpy constant: it depends on the configs only.
+  """
+  forward, left = local_cell_centres(cfg)
+  tan_half = math.tan(math.radians(camera.hfov_deg) / 2.0)
+  # A hair of slack so that cells centred exactly on the FOV edge (|left| == forward for a
+  # 90-degree camera) are inside whatever the float rounding of tan(45 deg).
+  eps = 1e-6
+  return ((forward >= 0.0) & (forward <= cfg.reach + eps)
+          & (np.abs(left) <= forward * tan_half + eps))
+
+
+def dilate(mask: jax.Array, cells: int) -> jax.Array:
+  """Binary dilation of [..., H, W] bool by a (2 cells + 1)² square (Chebyshev radius)."""
+  if cells == 0:
+    return mask
+  k = 2 * cells + 1
+  lead = mask.ndim - 2
+  out = jax.lax.reduce_window(mask.astype(jnp.float32), 0.0, jax.lax.max,
+                              (1,) * lead + (k, k), (1,) * mask.ndim, "SAME")
+  return out > 0.5
+
+
+def anticipation_region_from_projection(explored: jax.Array, camera: CameraConfig,
+                                        cfg: LocalMapConfig) -> jax.Array:
+  """R from the depth projection's explored channel (module docstring).
+
+  Args:
+    explored: [L, L] (or [..., L, L]) explored channel of `project_depth` (> 0.5 = explored).
+    camera, cfg: the camera and the local map geometry (target_range, target_dilation).
+
+  Returns:
+    [..., L, L] bool: the anticipation region.
+  """
+  wedge = jnp.asarray(fov_wedge(camera, cfg))
+  region = dilate(wedge | (explored > 0.5), cfg.target_dilation)
+  ahead = jnp.asarray(local_cell_centres(cfg)[0] >= 0.0)   # rows 0..a
+  return region & ahead
+
+
+def anticipation_region(depth: jax.Array, camera: CameraConfig = CameraConfig(),
+                        cfg: LocalMapConfig = LocalMapConfig()) -> jax.Array:
+  """Depth [H, W] (z-depth m, 0 = none) -> [L, L] bool anticipation region R (one agent).
+
+  The FOV wedge within reach (walls ignored) plus the depth projection's explored cells,
+  dilated by cfg.target_dilation cells, not behind the agent (module docstring).
+  """
+  return anticipation_region_from_projection(project_depth(depth, camera, cfg)[..., 1],
+                                             camera, cfg)

@@ -4,9 +4,11 @@ Data (built by the caller from the simulator; B samples, one step of one agent e
   batch = {
     'rgb':          [B, H, W, 3] uint8 observation at t,
     'depth':        [B, H, W] float32 z-depth at t, metres, 0 = no return,
-    'gt_local':     [B, L, L, 2] float32 target at t (`registration.crop_gt_local_map`,
-                    TRUE pose),
-    'gt_mask':      [B, L, L] float32 obstacle-label mask (same function),
+    'gt_local':     [B, L, L, 2] float32 target at t (`registration.anticipation_target`:
+                    true occupancy at the TRUE pose on the anticipation region R of the
+                    depth at t; (1, 1) obstacle, (0, 1) free, (1, 0) outside the
+                    apartment, (0, 0) outside R),
+    'gt_mask':      [B, L, L] float32 R, where the target is defined (same function),
     'prev_local':   [B, L, L, 2] float32 l_{t-1} probabilities (the mapper's output stored
                     by the rollout, or the geometric projection of the depth at t-1),
     'sensor_delta': [B, 3] float32 Delta'_t = relative(omega'_{t-1}, omega'_t) from the
@@ -34,6 +36,7 @@ from flax import nnx, struct
 from jaxplore.mapping import mapper as mapper_lib
 from jaxplore.mapping import pose as pose_lib
 from jaxplore.mapping import metrics as metrics_lib
+from jaxplore.mapping import registration
 
 
 @dataclasses.dataclass(frozen=True)
@@ -41,7 +44,7 @@ class TrainConfig:
   learning_rate: float = 1e-3
   pose_weight: float = 1.0
   pose_grad_to_mapper: bool = False
-  max_grad_norm: float | None = None   # global-norm clipping if set
+  max_grad_norm: float | None = None   # global-norm clipping if set (None: off)
   occupied_weight: float = 1.0   # obstacle-target cells' weight in the BCE (mapper_loss)
 
   def __post_init__(self):
@@ -66,10 +69,15 @@ class Models:
 
 
 def make_optimizer(cfg: TrainConfig) -> optax.GradientTransformation:
-  tx = optax.adam(cfg.learning_rate)
-  if cfg.max_grad_norm is not None:
-    tx = optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), tx)
-  return tx
+  """Global-norm clipping (at max_grad_norm; inf when None) then Adam.
+
+  The clipping stays in the chain when it is off, so turning it on or off keeps the
+  optimiser state's structure: a checkpoint written either way resumes the other way (the
+  non-finite-loss advice is to set max_grad_norm and resume). Clipping at inf is exact: the
+  gradients pass through `jnp.where` unscaled.
+  """
+  limit = float("inf") if cfg.max_grad_norm is None else cfg.max_grad_norm
+  return optax.chain(optax.clip_by_global_norm(limit), optax.adam(cfg.learning_rate))
 
 
 def create(key: jax.Array, mapper_cfg: mapper_lib.MapperConfig, pose_cfg: pose_lib.PoseConfig,
@@ -104,16 +112,17 @@ def loss_fn(params: Any, models: Models, batch: dict[str, jax.Array],
   p_loss = pose_lib.pose_loss(delta, batch["true_delta"], cell, valid)
   loss = m_loss + cfg.pose_weight * p_loss
 
-  # Local-window map quality against the target, as a training signal to watch.
-  gt_codes = jnp.where(batch["gt_mask"] > 0.5,
-                       jnp.where(batch["gt_local"][..., 0] > 0.5, 2, 1), 0).astype(jnp.uint8)
-  q = metrics_lib.map_quality(local, gt_codes, cell)
+  # Local map quality on R against the target, as a training signal to watch: IoU over the
+  # apartment cells of R, and the area called free beyond the walls in R.
+  gt_codes = registration.target_codes(batch["gt_local"], batch["gt_mask"])
+  q = metrics_lib.map_quality(local, gt_codes, cell, valid=batch["gt_mask"] > 0.5)
   out = {
       "loss": loss,
       "mapper/loss": m_loss,
       "mapper/occ_bce": m_aux["occ_bce"],
       "mapper/exp_bce": m_aux["exp_bce"],
       "mapper/local_iou": jnp.mean(q["iou"]),
+      "mapper/local_outside_free_m2": jnp.mean(q["outside_free_m2"]),
       "pose/loss": p_loss,
       "pose/trans_err_m": jnp.mean(pose_lib.translation_error(delta, batch["true_delta"])),
       "pose/rot_err_deg": jnp.mean(pose_lib.rotation_error(delta, batch["true_delta"])),

@@ -4,6 +4,7 @@ import math
 import jax
 import jax.numpy as jnp
 import numpy as np
+import pytest
 
 from jaxplore import geometry
 from jaxplore.mapping import projection, registration as reg
@@ -128,19 +129,194 @@ def test_window_clipped_at_the_map_edge():
 
 def test_fusion_rule_and_uint8_storage():
   gcfg = reg.GlobalMapConfig(size=21)
-  stored = jnp.array([[0.4, 1.0], [0.4, 1.0], [0.0, 0.0], [0.3, 0.2]])
-  new = jnp.array([[1.0, 1.0], [1.0, 0.5], [0.8, 0.9], [1.0, 0.6]])
+  stored = jnp.array([[0.4, 1.0], [0.4, 1.0], [0.0, 0.0], [0.3, 0.2], [0.0, 1.0],
+                      [0.2, 0.7]])
+  new = jnp.array([[1.0, 1.0], [0.3, 0.5], [0.8, 0.9], [1.0, 0.6], [1.0, 0.0],
+                   [0.0, 0.0]])
   out = np.asarray(reg.fuse(stored, new, gcfg))
   np.testing.assert_allclose(out[0], [0.9 * 0.4 + 0.1, 1.0], atol=1e-6)   # moving average
-  np.testing.assert_allclose(out[1], [0.4, 1.0])                         # not explored: kept
+  np.testing.assert_allclose(out[1], [0.4, 1.0])                         # no evidence: kept
   np.testing.assert_allclose(out[2], [0.8, 0.9])                         # unfilled: copied
   np.testing.assert_allclose(out[3], [0.9 * 0.3 + 0.1, 0.9 * 0.2 + 0.06], atol=1e-6)
+  # "Not free, not explored" (outside the apartment) is evidence: explored goes DOWN.
+  np.testing.assert_allclose(out[4], [0.1, 0.9], atol=1e-6)
+  np.testing.assert_allclose(out[5], [0.2, 0.7])                         # (0, 0): no info
   enc = reg.encode_map(jnp.array([0.0, 0.5, 1.0, 2.0, np.nan]), "uint8")
   np.testing.assert_array_equal(enc, [0, 128, 255, 255, 0])
   assert reg.global_map_bytes(reg.GlobalMapConfig(size=961)) == 961 * 961 * 2
   assert reg.global_map_bytes(reg.GlobalMapConfig(size=2001, storage="bfloat16")) == \
       2001 * 2001 * 4
   assert reg.window_size(projection.LocalMapConfig()) == 147
+
+
+def _views(storage, first, then, n, gsize=21):
+  """Registers `first` then `then` n times on one cell (local 5 x 5, agent at the centre);
+  returns the decoded cell (obstacle, explored) after each view of `then`."""
+  lcfg = projection.LocalMapConfig(size=5)
+  gcfg = reg.GlobalMapConfig(size=gsize, storage=storage)
+  f = jax.jit(reg.register_local_map, static_argnums=(3, 4))
+  pose = jnp.zeros(3)
+  local = np.zeros((5, 5, 2), np.float32)
+  local[1, 2] = first                     # one cell ahead: global (c, c + 1)
+  m = f(reg.init_global_map(gcfg), jnp.asarray(local), pose, lcfg, gcfg)
+  local[1, 2] = then
+  out = []
+  for _ in range(n):
+    m = f(m, jnp.asarray(local), pose, lcfg, gcfg)
+    out.append(np.asarray(reg.decode_map(m))[gcfg.centre, gcfg.centre + 1])
+  return np.array(out), m
+
+
+def test_cell_seen_free_then_occupied_ends_occupied():
+  # Moving average from (0, 1): obstacle after n occupied views = 1 - 0.9^n > 0.5 at n = 7.
+  for storage in ("float32", "uint8", "obst4_expl4", "obst3_expl1"):
+    out, _ = _views(storage, [0.0, 1.0], [1.0, 1.0], 20)
+    occupied = (out[:, 0] > 0.5) & (out[:, 1] > 0.5)
+    first = int(np.argmax(occupied)) + 1
+    assert occupied[-1] and occupied[first - 1:].all(), (storage, out)
+    if storage in ("float32", "uint8"):
+      assert first == 7, (storage, out[:, 0])
+      # uint8 rounds each view's blend: errors of half a level add up over the views.
+      np.testing.assert_allclose(out[:, 0], 1 - 0.9 ** np.arange(1, 21),
+                                 atol=1e-6 if storage == "float32" else 6 * 0.5 / 255)
+    else:
+      # Coarse levels: at least one level a view towards the views' value, so never slower
+      # than the float average, and the level of 1.0 is reached (plain rounding would
+      # stop 4 bits at 13/15 and 3 bits at 5/7).
+      assert first <= 7, (storage, out[:, 0])
+      assert out[-1, 0] == 1.0, (storage, out[:, 0])
+  # And back: a cell seen occupied, then free 12 times, ends free (obstacle < 0.5).
+  for storage in ("float32", "uint8", "obst4_expl4", "obst3_expl1"):
+    out, _ = _views(storage, [1.0, 1.0], [0.0, 1.0], 12)
+    assert out[-1, 0] < 0.5 and out[-1, 1] == 1.0, (storage, out)
+
+
+def test_explored_belief_falls_when_views_contradict_it():
+  # A cell believed explored-free, then seen as "outside the apartment" (1, 0), loses its
+  # explored belief: 0.9^n < 0.5 at n = 7 with float storage; it is never free again.
+  for storage in ("float32", "uint8", "obst4_expl4"):
+    out, _ = _views(storage, [0.0, 1.0], [1.0, 0.0], 12)
+    known = out[:, 1] > 0.5
+    gone = int(np.argmin(known))            # first view after which it is unknown
+    assert gone > 0 and not known[gone:].any(), (storage, out)
+    if storage == "float32":
+      np.testing.assert_allclose(out[:, 1], 0.9 ** np.arange(1, 13), atol=1e-6)
+      assert gone == 6                        # 0.9^7 = 0.478
+  # A cell no local map covers is untouched: views that say nothing ((0, 0)) change nothing,
+  # bit for bit, in every storage.
+  for storage in ("float32", "uint8", "obst4_expl4", "obst3_expl1", "expl1"):
+    _, m0 = _views(storage, [0.3, 0.8], [0.0, 0.0], 1)
+    _, m1 = _views(storage, [0.3, 0.8], [0.0, 0.0], 5)
+    for a, b in zip(jax.tree.leaves(m0), jax.tree.leaves(m1)):
+      np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+
+
+def _rand_probs(rng, shape, storage):
+  """Random probabilities on the storage's levels (so encoding them is exact)."""
+  ob, eb = reg.PACKED_LAYOUTS[storage]
+  q = np.stack([rng.integers(0, 2 ** ob, shape), rng.integers(0, 2 ** eb, shape)], -1)
+  return (q / np.maximum([2 ** ob - 1, 2 ** eb - 1], 1)).astype(np.float32)
+
+
+def test_packed_storage_round_trips():
+  rng = np.random.default_rng(3)
+  for storage, k in (("obst4_expl4", 1), ("obst3_expl1", 2), ("expl1", 8)):
+    for m in (21, 41, 961):
+      p = _rand_probs(rng, (m, m), storage)
+      packed = reg.encode_map(jnp.asarray(p), storage)
+      assert isinstance(packed, reg.PackedMap) and packed.data.dtype == jnp.uint8
+      assert packed.data.shape == (m, -(-m // k)) == reg.map_shape(
+          reg.GlobalMapConfig(size=m, storage=storage))
+      np.testing.assert_allclose(np.asarray(reg.decode_map(packed)), p, atol=1e-6)
+    # Windows: read and write at random (clipped) starts, against numpy slicing.
+    m, w = 41, 13
+    p = _rand_probs(rng, (m, m), storage)
+    packed = reg.encode_map(jnp.asarray(p), storage)
+    read = jax.jit(reg.read_window, static_argnums=2)
+    write = jax.jit(reg.write_window, static_argnums=3)
+    for r0, c0 in [(0, 0), (m - w, m - w), (5, 7), (28, 27), (3, 28), (11, 1)]:
+      start = jnp.array([r0, c0], jnp.int32)
+      np.testing.assert_allclose(np.asarray(read(packed, start, w)),
+                                 p[r0:r0 + w, c0:c0 + w], atol=1e-6)
+      v = _rand_probs(rng, (w, w), storage)
+      out = reg.decode_map(write(packed, start, jnp.asarray(v), storage))
+      expected = p.copy()
+      expected[r0:r0 + w, c0:c0 + w] = v
+      np.testing.assert_allclose(np.asarray(out), expected, atol=1e-6)
+  # Channel indexing a packed map fails loudly (the rest of the code must decode).
+  packed = reg.init_global_map(reg.GlobalMapConfig(size=21, storage="obst4_expl4"))
+  with pytest.raises(TypeError):
+    packed[..., 1]
+
+
+def test_bitmaps_round_trip_and_window_ops():
+  rng = np.random.default_rng(4)
+  for m in (5, 21, 961):
+    b = rng.random((m, m)) < 0.3
+    bm = reg.bitmap_encode(jnp.asarray(b))
+    assert bm.data.shape == (m, -(-m // 8)) and bm.data.dtype == jnp.uint8
+    np.testing.assert_array_equal(np.asarray(reg.bitmap_decode(bm)), b)
+  m, w = 41, 13
+  b = rng.random((m, m)) < 0.5
+  bm = reg.bitmap_encode(jnp.asarray(b))
+  for r0, c0 in [(0, 0), (m - w, m - w), (9, 3), (20, 25)]:
+    start = jnp.array([r0, c0], jnp.int32)
+    np.testing.assert_array_equal(np.asarray(reg.bitmap_read_window(bm, start, w)),
+                                  b[r0:r0 + w, c0:c0 + w])
+    v = rng.random((w, w)) < 0.5
+    expected = b.copy()
+    expected[r0:r0 + w, c0:c0 + w] = v
+    np.testing.assert_array_equal(
+        np.asarray(reg.bitmap_decode(reg.bitmap_write_window(bm, start, jnp.asarray(v)))),
+        expected)
+  set_ = jax.jit(reg.bitmap_set)
+  bm2 = set_(bm, jnp.int32(7), jnp.int32(13), True)
+  bm2 = set_(bm2, jnp.int32(8), jnp.int32(13), False)
+  bm2 = set_(bm2, jnp.int32(-1), jnp.int32(3), True)      # off the map: nothing
+  expected = b.copy()
+  expected[7, 13], expected[8, 13] = True, False
+  np.testing.assert_array_equal(np.asarray(reg.bitmap_decode(bm2)), expected)
+
+
+def test_packed_registration_matches_float_registration():
+  # One view into an empty map copies the warped local map: the packed maps hold exactly
+  # its values rounded to their levels; global_to_local reads them back.
+  lcfg = projection.LocalMapConfig(size=11)
+  rng = np.random.default_rng(5)
+  local = rng.random((11, 11, 2)).astype(np.float32)
+  pose = jnp.array([0.13, -0.07, 0.4])
+  ref = _register(local, pose, reg.GlobalMapConfig(size=41, storage="float32"), lcfg)
+  crop = jax.jit(reg.global_to_local, static_argnums=(2, 3))
+  for storage, (ob, eb) in reg.PACKED_LAYOUTS.items():
+    gcfg = reg.GlobalMapConfig(size=41, storage=storage)
+    m = jax.jit(reg.register_local_map, static_argnums=(3, 4))(
+        reg.init_global_map(gcfg), jnp.asarray(local), pose, lcfg, gcfg)
+    n = np.array([2 ** ob - 1, 2 ** eb - 1], np.float32)
+    written = ref.max(-1) > 0.5
+    expected = np.where(written[..., None], np.round(ref * n) / np.maximum(n, 1), 0.0)
+    np.testing.assert_allclose(np.asarray(reg.decode_map(m)), expected, atol=1e-6,
+                               err_msg=storage)
+    back = crop(m, pose, lcfg, gcfg)
+    assert back.shape == (11, 11, 2)
+  assert reg.global_map_bytes(reg.GlobalMapConfig(size=961, storage="obst4_expl4")) == 923_521
+
+
+def test_map_state_bytes():
+  b = reg.map_state_bytes(961)
+  assert b == {"global": 923_521, "pose": 961 * 481, "oracle": 961 * 121,
+               "visited": 961 * 121, "collision": 961 * 121,
+               "total": 923_521 + 961 * 481 + 3 * 961 * 121}
+  assert b["total"] <= 2_000_000
+  big = reg.map_state_bytes(2001)
+  assert big["total"] == 2001 * 2001 + 2001 * 1001 + 3 * 2001 * 251
+  old = reg.map_state_bytes(961, global_storage="uint8", pose_storage="uint8",
+                            oracle_storage="uint8", bitmaps=())
+  assert old["total"] == 3 * 961 * 961 * 2
+  # pytree_bytes counts a state's arrays, shapes only, and ignores static fields.
+  gcfg = reg.GlobalMapConfig(size=961, storage="obst4_expl4")
+  tree = {"map": jax.eval_shape(lambda: reg.init_global_map(gcfg)),
+          "visited": jax.eval_shape(lambda: reg.bitmap_init(961))}
+  assert reg.pytree_bytes(tree) == 923_521 + 961 * 121
 
 
 def _toy_occupancy():

@@ -4,7 +4,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from jaxplore.mapping import mapper, pose, projection, train
+from jaxplore.mapping import mapper, pose, projection, registration, train
 
 CAM = projection.CameraConfig(rows=32, width=32)
 LOCAL = projection.LocalMapConfig(size=21)
@@ -17,11 +17,14 @@ def _batch(b=4):
   gt = np.zeros((b, 21, 21, 2), np.float32)
   gt[:, :, :, 1] = 1.0
   gt[:, 3:6, :, 0] = 1.0         # a wall band ahead: an easy anticipation target
+  # Defined on the anticipation region only, as registration.anticipation_target makes it.
+  mask = np.stack([np.asarray(projection.anticipation_region(d, CAM, LOCAL)) for d in depth])
+  gt = gt * mask[..., None]
   return {
       "rgb": rng.integers(0, 256, (b, 32, 32, 3), dtype=np.uint8),
       "depth": depth,
       "gt_local": gt,
-      "gt_mask": np.ones((b, 21, 21), np.float32),
+      "gt_mask": mask.astype(np.float32),
       "prev_local": proj,
       "sensor_delta": np.tile(np.array([[0.25, 0.0, 0.0]], np.float32), (b, 1)),
       "true_delta": np.tile(np.array([[0.22, 0.02, 0.03]], np.float32), (b, 1)),
@@ -40,6 +43,21 @@ def test_mapper_shapes_and_unbatched_call():
   logits = apply(params, b["rgb"], b["depth"])
   assert logits.shape == (2, 21, 21, 2) and logits.dtype == jnp.float32
   np.testing.assert_allclose(apply(params, b["rgb"][0], b["depth"][0]), logits[0], atol=1e-4)
+  # Outside the anticipation region the mapper reports "unknown" (UNKNOWN_LOGIT on both
+  # channels), and registered, those cells write nothing.
+  region = np.asarray(jax.vmap(projection.anticipation_region, in_axes=(0, None, None))(
+      jnp.asarray(b["depth"]), CAM, LOCAL))
+  assert 0 < region.sum() < region.size
+  logits = np.asarray(logits)
+  np.testing.assert_array_equal(logits[~region], mapper.UNKNOWN_LOGIT)
+  assert np.all(logits[region] != mapper.UNKNOWN_LOGIT)
+  gcfg = registration.GlobalMapConfig(size=41, storage="obst4_expl4")
+  m = registration.register_local_map(registration.init_global_map(gcfg),
+                                      jax.nn.sigmoid(logits[0]), jnp.zeros(3), LOCAL, gcfg)
+  written = np.asarray(registration.decode_map(m)).max(-1) > 0
+  c, a = gcfg.centre, LOCAL.centre
+  assert written.any() and not written[:, :c].any()   # nothing behind the agent (x < 0)
+  assert written.sum() <= region[0].sum()
 
 
 def test_mapper_loss_hand_value():
@@ -53,12 +71,22 @@ def test_mapper_loss_hand_value():
 
 def test_mapper_loss_occupied_weight_scales_obstacle_cells_only():
   logits = jnp.zeros((1, 2, 2, 2))
-  gt = jnp.zeros((1, 2, 2, 2)).at[0, 0, 0, 0].set(1.0)   # one obstacle cell, one free
-  mask = jnp.array([[[1.0, 1.0], [0.0, 0.0]]])
+  # Cells: (0,0) obstacle (1, 1), (0,1) free (0, 1), (1,0) outside the apartment (1, 0),
+  # (1,1) outside the mask.
+  gt = jnp.array([[[[1.0, 1.0], [0.0, 1.0]], [[1.0, 0.0], [0.0, 0.0]]]])
+  mask = jnp.array([[[1.0, 1.0], [1.0, 0.0]]])
   _, aux = mapper.mapper_loss(logits, gt, mask, occupied_weight=3.0)
-  np.testing.assert_allclose(aux["occ_bce"], (3 + 1) * np.log(2) / 2, rtol=1e-6)
+  # Only the apartment's obstacle cell is weighted; the outside cell keeps weight 1.
+  np.testing.assert_allclose(aux["occ_bce"], (3 + 1 + 1) * np.log(2) / 3, rtol=1e-6)
+  np.testing.assert_allclose(aux["exp_bce"], np.log(2), rtol=1e-6)
   _, aux1 = mapper.mapper_loss(logits, gt, mask)
   np.testing.assert_allclose(aux1["occ_bce"], np.log(2), rtol=1e-6)
+  # Hand value with confident logits: BCE(x, y) = softplus(x) - x y.
+  logits = jnp.full((1, 2, 2, 2), 2.0)
+  _, aux = mapper.mapper_loss(logits, gt, mask)
+  sp = np.log1p(np.exp(2.0))
+  np.testing.assert_allclose(aux["occ_bce"], ((sp - 2) * 2 + sp) / 3, rtol=1e-6)
+  np.testing.assert_allclose(aux["exp_bce"], ((sp - 2) * 2 + sp) / 3, rtol=1e-6)
   with pytest.raises(ValueError, match="occupied_weight"):
     train.TrainConfig(occupied_weight=0.0)
 
