@@ -51,6 +51,15 @@ class PixelCNNConfig:
       raise ValueError("PixelCNNConfig.hidden, out_hidden must be >= 1, gated_blocks >= 0")
 
 
+def _conv(c_in: int, c_out: int, kernel: tuple[int, int], rngs: nnx.Rngs) -> nnx.Module:
+  """A VALID convolution; a 1 x 1 one is an nnx.Linear on the channel axis (same
+  parameters), so that under vmap with per-env weights it is a batched matmul rather than a
+  grouped convolution (about 10x faster on CPU)."""
+  if tuple(kernel) == (1, 1):
+    return nnx.Linear(c_in, c_out, rngs=rngs)
+  return nnx.Conv(c_in, c_out, kernel, padding="VALID", rngs=rngs)
+
+
 def _shift_down(x: jax.Array) -> jax.Array:
   return jnp.pad(x, ((0, 0), (1, 0), (0, 0), (0, 0)))[:, :-1]
 
@@ -64,10 +73,10 @@ class GatedLayer(nnx.Module):
 
   def __init__(self, c_in: int, c: int, k: int, first: bool, *, rngs: nnx.Rngs):
     self.k, self.c, self.first = k, c, first
-    self.v_conv = nnx.Conv(c_in, 2 * c, (k // 2 + 1, k), padding="VALID", rngs=rngs)
-    self.h_conv = nnx.Conv(c_in, 2 * c, (1, k // 2 + 1), padding="VALID", rngs=rngs)
-    self.v_to_h = nnx.Conv(2 * c, 2 * c, (1, 1), rngs=rngs)
-    self.h_out = nnx.Conv(c, c, (1, 1), rngs=rngs)
+    self.v_conv = _conv(c_in, 2 * c, (k // 2 + 1, k), rngs)
+    self.h_conv = _conv(c_in, 2 * c, (1, k // 2 + 1), rngs)
+    self.v_to_h = _conv(2 * c, 2 * c, (1, 1), rngs)
+    self.h_out = _conv(c, c, (1, 1), rngs)
 
   def __call__(self, v: jax.Array, h: jax.Array) -> tuple[jax.Array, jax.Array]:
     r = self.k // 2
@@ -92,8 +101,8 @@ class GatedPixelCNN(nnx.Module):
     layers += [GatedLayer(cfg.hidden, cfg.hidden, cfg.hidden_kernel, False, rngs=rngs)
                for _ in range(cfg.gated_blocks)]
     self.layers = nnx.List(layers)
-    self.head1 = nnx.Conv(cfg.hidden, cfg.out_hidden, (1, 1), rngs=rngs)
-    self.head2 = nnx.Conv(cfg.out_hidden, cfg.num_buckets, (1, 1), rngs=rngs)
+    self.head1 = _conv(cfg.hidden, cfg.out_hidden, (1, 1), rngs)
+    self.head2 = _conv(cfg.out_hidden, cfg.num_buckets, (1, 1), rngs)
 
   def __call__(self, buckets: jax.Array) -> jax.Array:
     lead, (hh, ww) = buckets.shape[:-2], buckets.shape[-2:]

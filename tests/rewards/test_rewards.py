@@ -461,7 +461,7 @@ def test_pixelcnn_is_causal():
   rng = np.random.default_rng(0)
   params = jax.tree.map(
       lambda a: jnp.asarray(rng.normal(0, 1 / math.sqrt(math.prod(a.shape[:-1])), a.shape)
-                            if a.ndim == 4 else np.zeros(a.shape), a.dtype), shapes)
+                            if a.ndim >= 2 else np.zeros(a.shape), a.dtype), shapes)
   x = jax.random.uniform(jax.random.key(0), (1, 5, 5, 1))
   # d logits(pixel) / d input: forward mode, 25 tangents (one per input pixel).
   jac = jax.jit(jax.jacfwd(lambda z: nnx.merge(graphdef, params).logits(z)[0].sum(-1)))(x)
