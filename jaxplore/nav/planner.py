@@ -26,66 +26,75 @@ the agent and that goal (per axis, the spare cells crop - 1 - |goal - agent| spl
 both are >= crop_margin cells from its edges) and then shifted inside the map. Cells outside
 the window are blocked (the search never leaves it).
 
-Distance field: the wavefront (`method="wavefront"`, the default). d_0 = 0 at the source,
-inf elsewhere; one relaxation step is the 8-neighbour min-plus update
+Distance field, from the AGENT: the wavefront (`method="wavefront"`, the default). d_0 = 0 at
+the agent's cell, inf elsewhere; one relaxation step is the 8-neighbour min-plus update
 d_{k+1}(v) = min(d_k(v), min_u d_k(u) + w(u, v)), so d_k(v) is exactly the shortest path that
 uses at most k moves. Every move is >= 1 cell long, so a path of more than k moves is longer
-than k + 1 cells: once d_k(agent) <= k + 1 it is exact (a certificate, checked every `unroll`
-steps), and so is the field along every shortest path from the agent (each of its cells is
-closer to the source). The loop (`lax.while_loop`) stops there, or when a step changes
-nothing (converged), or at `max_iterations`. The steps to the certificate are
-d(agent, goal) / cell, between 1x and 1.41x the moves of the shortest path; under vmap the
-batch runs until its last member is done.
+than k + 1 cells: once d_k(goal) <= k + 1 it is exact (a certificate, checked every `unroll`
+steps), and so is the field on every cell of a shortest path to the goal (each is nearer).
+The loop (`lax.while_loop`) stops there, or when a step changes nothing (converged), or at
+`max_iterations`. The steps to the certificate are d(agent, goal) / cell, between 1x and
+1.41x the moves of the shortest path; under vmap the batch runs until its last plan is done.
 The alternative (`method="sweep"`): one iteration is 8 directional sweeps (rows, columns and
 both diagonals, each way), each a `lax.associative_scan` of the min-plus recurrence
 x_j = min(x_{j-1} + w_j, c_j) with w = inf across blocked cells, so a straight run of any
 length settles in one sweep and the sweeps needed are the turns of the path; it stops when a
-sweep changes nothing (no cheaper certificate exists for it).
+sweep changes nothing (it has no certificate: it must converge).
 
-Why the wavefront is the default. On a GPU both are bound by memory traffic at B = 1024.
-A wavefront step is one fused elementwise kernel that reads the float32 field (blocked cells
-are -1, so no separate mask is read) and writes it: 8 bytes per cell. One directional
-associative scan is ~2 log2(crop) strided kernels over (weight, value) pairs, and XLA's cost
-analysis counts it at ~14x a wavefront step's bytes (crop 64; `jaxplore bench planner` prints
-both); a sweep of 8 such scans, plus the skews that turn diagonals into columns, costs about
-as much as 110 wavefront steps, so it wins only where the paths are longer than about
-110 cells per turn. In a 12.8 m crop of a furnished apartment the certified wavefront needs
-about d(agent, goal) / cell <= ~300 steps, and the sweeps need 3-6 sweeps plus the one that
-proves convergence (they cannot stop at the agent), i.e. more bytes. The wavefront also
-stops as soon as the agent is certified instead of flooding the whole crop.
+Why from the agent (the brief said from the goal, as Active Neural SLAM does). The
+unreachable-goal rule needs the agent's connected component. From the goal, an unreachable
+goal costs three floods in a row (the goal's component, to learn that it misses the agent;
+the agent's component; the fallback goal's field), and under vmap the whole batch waits for
+its worst plan: 768 steps for 64 apartment plans whose reachable plans needed <= 330. From
+the agent one field serves reachability, the fallback and the distance, so a batch costs
+max(d(agent, goal) / cell, the agent component's eccentricity) steps. And the iteration cap
+degrades gracefully: a capped plan heads for the reached cell nearest to the goal instead
+of standing still. The path is then the goal's chain of predecessors, read backwards; it
+is found by pointer doubling (`_path`), ~11 full-array gathers, not a walk of its length.
+
+Why the wavefront is the default. On a GPU both methods are bound by memory traffic at
+B = 1024. A wavefront step is one fused kernel (XLA: 3 fusions, on CPU) that reads the
+float32 field (blocked cells are -1, so no mask is read) and writes it: 8 bytes of traffic
+per cell, the 9 reads of its stencil coming from cache. A sweep is 8 associative scans of
+~2 log2(crop) strided passes over (weight, value) pairs plus the skews that turn diagonals
+into columns: 1,080 fusions at crop 256, and XLA's count of bytes accessed is 49x a
+wavefront step's (2,377 vs 48 bytes per cell, both counted the same way). On the 8-64
+apartment plans of `jaxplore bench planner` the sweeps needed were 9-35 against 56-768
+wavefront steps, so a sweep would have to cost < 20 wavefront steps to win; it costs ~49
+(more, counting the wavefront's cached stencil reads as the one read they are), and it
+cannot stop at the goal's certificate. The CPU agrees (same time at batch 64, bench rows).
 
 Cost per plan (wavefront): iterations x crop^2 cell updates, iterations ~ d(agent, goal) /
-cell_size rounded up to `unroll` (a 5 m path: ~100-140 steps; crop 256: 65,536 cells, 8 bytes
-each per step, so ~70 MB of memory traffic per plan, 75 GB for B = 1024: ~25 ms of an H100's
-~3 TB/s). Plus once per plan: the dilation (a 37-cell disc over a (crop + 6)^2 bool window), one argmin
-over the crop (goal snapping), and a `path_cells`-step descent. So the navigator cannot afford
-a full re-plan per step at 20,000 frames/s with B = 1024 (a step then has ~50 ms for the
-whole env and both policies); replanning every 25 steps (with each new global goal) and on
-collisions, with the local goal advanced along the stored path in between, costs ~1 ms/step.
-`jaxplore bench planner` measures plans/s (CPU numbers in benchmarks/README.md).
+cell_size rounded up to `unroll` (a 5 m path: ~100 steps; crop 256: 65,536 cells, 8 bytes
+each per step, ~52 MB of memory traffic per plan). The batch runs its slowest plan's steps:
+~300-500 at crop 256 in the small apartments (bench), so B = 1024 moves ~170-270 GB, an
+estimated 60-100 ms on an H100's ~3 TB/s (not measured here: no GPU run in this change).
+Plus once per plan: the dilation (a 37-cell disc over a (crop + 6)^2 bool window), two
+argmins over the crop (goal snapping, fallback), the predecessor pass, the doubling
+gathers, a path_cells-step walk, and the local-goal field (local_window^2 cells, ~100
+steps: ~1/10 of a crop-256 step each). So the navigator cannot re-plan every step at
+20,000 frames/s with B = 1024 (a step has ~51 ms for everything); re-planning every k = 25
+steps (with each new global goal) costs ~2.4-4 ms a step, and the local-goal field serves
+the local reward in between. A lower `max_iterations` bounds a batch's cost outright.
+`jaxplore bench planner` measures plans/s (CPU rows in benchmarks/results/planner.csv).
 
-Goals that cannot be reached (rule, tested). First the goal g (after the crop rule) is snapped
-to the traversable cell of the crop nearest to it in Euclidean distance (g itself if
-traversable); the field is computed from that cell. If the agent is not in that cell's
-component (the field converges without reaching the agent), the agent's component is flooded
-and the goal becomes the cell of that component nearest to g (Euclidean; ties to the lowest
-row, then column), and the field is recomputed from it. The snapped cell, when reachable, is
-the nearest reachable cell, so both cases give the reachable cell nearest to g. `reachable`
-says whether g itself was used. If `max_iterations` runs out before the agent is reached, the
-plan stays: goal = path = local goal = the agent's cell, distance 0, `converged` False.
+Goals that cannot be reached (rule, tested). The goal g (after the crop rule) is first
+snapped to the traversable cell of the crop nearest to it in Euclidean distance (g itself if
+traversable). If the field reaches that cell, it is the goal used: when it is reachable it is
+also the reachable cell nearest to g. Otherwise (the field converged without it) the goal
+used is the reached cell nearest to g (Euclidean; ties to the lowest row, then column): the
+reachable cell nearest to g. `reachable` says whether g itself was reachable and used. If
+`max_iterations` stops the field first, the same rule picks among the cells reached so far.
 
-Path and local goal. From the agent, steepest descent: each move goes to the neighbour u
-minimising d(u) + w (ties: the first of up, down, left, right, then the diagonals), which is
-a shortest path on a certified field. `path` holds `path_cells` cells (agent first), padded
-with -1 after the goal. The local goal is the last path cell whose distance along the path
-from the agent is <= local_goal_distance (1.25 m, the paper; the authors' code 0.5 m), or the
-goal if it is nearer.
+Path and local goal. `path` holds the first `path_cells` cells of a shortest path (agent
+first), -1 after the goal. The local goal is the last path cell whose distance along the
+path from the agent is <= local_goal_distance (1.25 m, the paper; the authors' code 0.5 m),
+or the goal if it is nearer: a point of the shortest path within that distance.
 
-Local-policy reward. `geodesic_distance_to(field, cell, origin)` reads a field in metres;
-for the reward d(t-1) - d(t) to the local goal the caller computes a small field from the
-local goal (`distance_field` on a window of ~2 * local_goal_distance / cell + 1 cells; ~50
-steps), or uses the plan's field difference d_goal(agent) - d_goal(local goal), which is the
-same while the agent stays on the path.
+Local-policy reward. `Plan.local_field` holds the geodesic distance to the local goal over
+a `local_window`^2 window around it (converged there); the caller reads d(t) with
+`geodesic_distance_to(plan.local_field, agent_cell, plan.local_origin)` and rewards
+d(t-1) - d(t) (inf once the agent leaves the window: clip it).
 """
 from __future__ import annotations
 
@@ -123,10 +132,11 @@ class PlannerConfig:
   crop_margin: int = 20              # cells kept between agent/goal and the window edge
   connectivity: int = 8              # 4 or 8
   method: Method = "wavefront"
-  max_iterations: int = 2048         # wavefront steps (method sweep: sweeps) per plan, in all
+  max_iterations: int = 1024         # wavefront steps (method sweep: sweeps) per field
   unroll: int = 8                    # wavefront steps between two stopping checks
   local_goal_distance: float = 1.25  # m along the path (paper 1.25; authors' code 0.5)
   path_cells: int = 32               # path cells returned (>= local goal steps + 1)
+  local_window: int = 64             # side of the local-goal field's window, cells
   # Collision stamp, robot frame: forward in [near, far], lateral in [-half_width, half_width].
   collision_near: float = 0.10
   collision_far: float = 0.30
@@ -154,6 +164,10 @@ class PlannerConfig:
     need(isinstance(self.path_cells, int) and self.path_cells >= self.local_goal_steps + 1,
          "path_cells", f"an int >= {self.local_goal_steps + 1} (local_goal_distance / "
          "cell_size + 1: the local goal must lie on the returned path)")
+    need(isinstance(self.local_window, int)
+         and 2 * self.local_goal_steps + 3 <= self.local_window <= self.crop, "local_window",
+         f"an int in [{2 * self.local_goal_steps + 3}, crop = {self.crop}] (it must hold the "
+         "local goal's neighbourhood of local_goal_distance)")
     need(0.0 <= self.collision_near < self.collision_far, "collision_near",
          f">= 0 and < collision_far ({self.collision_far})")
     need(self.collision_half_width >= 0.0, "collision_half_width", ">= 0")
@@ -176,17 +190,23 @@ class Plan:
   Attributes:
     local_goal: [2] float32 (x, y) m of the local goal's cell centre.
     local_goal_cell: [2] int32.
-    path: [P, 2] int32, P = cfg.path_cells: the agent's cell first, then the steepest-descent
-      path towards the goal, -1 after the goal (or truncated at P cells).
+    path: [P, 2] int32, P = cfg.path_cells: the shortest path from the agent's cell (first)
+      towards the goal, -1 after the goal (or truncated at P cells).
     path_length: [] int32 valid cells of `path`.
-    distance: [] float32 m, geodesic distance agent -> goal used (0 if the plan stays).
-    reachable: [] bool, the goal after the crop rule was used as it is.
-    goal: [2] int32 the goal used (after crop clamping and the unreachable-goal rule).
+    distance: [] float32 m, geodesic distance agent -> goal used.
+    reachable: [] bool, the goal after the crop rule is reachable and was used as it is.
+    goal: [2] int32 the goal used (after the crop rule and the unreachable-goal rule).
     clamped: [] bool, the requested goal was moved into the crop.
-    converged: [] bool, the field was certified at the agent (False: iteration cap).
+    converged: [] bool, the goal's distance was certified or the field converged (False:
+      the iteration cap stopped it; the goal is then the reached cell nearest to it).
     iterations: [] int32 relaxation steps (method sweep: sweeps) taken.
-    field: [crop, crop] float32 m, geodesic distance from `goal` (inf: blocked/unreached).
+    field: [crop, crop] float32 m, geodesic distance from the AGENT (inf: blocked or not
+      reached; exact up to the goal's distance when converged).
     origin: [2] int32 global cell of field[0, 0].
+    local_field: [W, W] float32 m, W = cfg.local_window: geodesic distance to the local
+      goal (converged over the window; inf outside it, blocked or cut off) for the local
+      policy's reward d(t-1) - d(t) (`geodesic_distance_to`).
+    local_origin: [2] int32 global cell of local_field[0, 0].
   """
   local_goal: jax.Array
   local_goal_cell: jax.Array
@@ -200,6 +220,8 @@ class Plan:
   iterations: jax.Array
   field: jax.Array
   origin: jax.Array
+  local_field: jax.Array
+  local_origin: jax.Array
 
 
 # ------------------------------------------------------------------------------------------
@@ -567,95 +589,110 @@ def to_metres(d: jax.Array, cfg: PlannerConfig) -> jax.Array:
   return jnp.where(d < 0, INF, d * cfg.cell_size)
 
 
-# The plan's search, one agent: phases of one while_loop (so a batch runs max-of-sums steps,
-# not sum-of-maxima as separate loops would).
-_TO_GOAL, _FLOOD, _TO_FALLBACK, _DONE = 0, 1, 2, 3
-
-
 def _solve(free: jax.Array, agent: jax.Array, goal: jax.Array, cfg: PlannerConfig):
-  """Field towards the reachable cell nearest `goal` (module docstring). Crop coordinates.
+  """The field from the agent and the goal used (module docstring). Crop coordinates.
 
   Returns (field in cells [N, N], goal used [2], reachable, converged, iterations).
   """
   snapped, _ = _nearest(free, goal)   # the agent's cell is free, so one exists
 
-  def certified(d, k):
-    """The hop-count certificate (wavefront only; sweeps must converge)."""
+  def stop(d, k):
+    """The hop-count certificate at the snapped goal (wavefront only; sweeps converge)."""
     if cfg.method != "wavefront":
       return jnp.bool_(False)
-    da = d[agent[0], agent[1]]
-    return (da >= 0) & (da <= k + 1)
+    dg = d[snapped[0], snapped[1]]
+    return (dg >= 0) & (dg <= k + 1)
 
-  def cond(s):
-    d, phase, k, total, src = s
-    return (phase != _DONE) & (total < cfg.max_iterations)
-
-  def body(s):
-    d, phase, k, total, src = s
-    new, u = _relax(d, cfg)
-    k, total = k + u, total + u
-    conv = ~jnp.any(new != d)
-    seeking = (phase == _TO_GOAL) | (phase == _TO_FALLBACK)
-    done = seeking & (conv | certified(new, k)) & (new[agent[0], agent[1]] < INF)
-    to_flood = (phase == _TO_GOAL) & conv & ~done
-    fallback, _ = _nearest((new >= 0) & (new < INF), goal)   # the agent's flood
-    fallback = jnp.where(new[fallback[0], fallback[1]] < INF, fallback, agent)
-    to_fallback = (phase == _FLOOD) & conv
-    new_src = jnp.where(to_flood, agent, jnp.where(to_fallback, fallback, src))
-    restart = to_flood | to_fallback
-    new = jnp.where(restart, init_field(free, new_src), new)
-    phase = jnp.where(done, _DONE, jnp.where(to_flood, _FLOOD,
-                                             jnp.where(to_fallback, _TO_FALLBACK, phase)))
-    k = jnp.where(restart, 0, k)
-    return new, phase, k, total, new_src
-
-  s0 = (init_field(free, snapped), jnp.int32(_TO_GOAL), jnp.int32(0), jnp.int32(0), snapped)
-  d, phase, _, total, src = jax.lax.while_loop(cond, body, s0)
-  converged = phase == _DONE
-  # Iteration cap before the agent was reached: stay (module docstring).
-  stay = (~converged & ~(d[agent[0], agent[1]] < INF)) | (phase == _FLOOD)
-  d = jnp.where(stay, init_field(free, agent), d)
-  src = jnp.where(stay, agent, src)
-  reachable = converged & jnp.all(src == goal)
-  return d, src, reachable, converged, total
+  d, iterations, converged = relax_until(init_field(free, agent), cfg, stop)
+  dg = d[snapped[0], snapped[1]]
+  hit = (dg >= 0) & (dg < INF)
+  # Otherwise: the reached cell nearest to the goal (the agent's own cell is always reached).
+  fallback, _ = _nearest((d >= 0) & (d < INF), goal)
+  used = jnp.where(hit, snapped, fallback)
+  reachable = hit & jnp.all(snapped == goal)
+  return d, used, reachable, converged, iterations
 
 
-def _descend(d: jax.Array, agent: jax.Array, cfg: PlannerConfig):
-  """Steepest-descent path from the agent on a field in cells.
+def _moves(connectivity: int):
+  moves = list(_STRAIGHT) + (list(_DIAGONAL) if connectivity == 8 else [])
+  return moves, [1.0 if 0 in m else SQRT2 for m in moves]
 
-  Returns (cells [P, 2] int32 crop coordinates, -1 padded; valid [P] bool; along-path
-  length from the agent [P] float32 cells).
-  """
-  moves = list(_STRAIGHT) + (list(_DIAGONAL) if cfg.connectivity == 8 else [])
-  move_di = jnp.array([m[0] for m in moves], jnp.int32)
-  move_dj = jnp.array([m[1] for m in moves], jnp.int32)
-  move_len = jnp.array([1.0 if 0 in m else SQRT2 for m in moves], jnp.float32)
+
+def _parents(d: jax.Array, cfg: PlannerConfig) -> jax.Array:
+  """[N * N] int32 flat index of each cell's predecessor towards the source: the neighbour u
+  minimising d(u) + w (ties: the first move of _STRAIGHT + _DIAGONAL); the cell itself for
+  the source, blocked and unreached cells. One stencil pass."""
+  rows, cols = d.shape
   p = jnp.pad(d, 1, constant_values=BLOCKED)
 
-  def step(carry, _):
-    cell, length, at_goal = carry
-    win = jax.lax.dynamic_slice(p, (cell[0], cell[1]), (3, 3))   # centred on cell
-    nb = win[1 + move_di, 1 + move_dj]
-    ok = nb >= 0
-    if cfg.connectivity == 8:
-      diag = (move_di != 0) & (move_dj != 0)
-      side_ok = (win[1 + move_di, 1] >= 0) & (win[1, 1 + move_dj] >= 0)
-      ok = ok & (~diag | side_ok)
-    score = jnp.where(ok, nb + move_len, INF)
-    k = jnp.argmin(score)
-    here = win[1, 1]
-    move = ~at_goal & (here > 0) & (score[k] < INF)
-    nxt = jnp.where(move, cell + jnp.stack([move_di[k], move_dj[k]]), cell)
-    length = length + jnp.where(move, move_len[k], 0.0)
-    return (nxt, length, ~move), (nxt, ~move, length)
+  def tap(di, dj):
+    return p[1 + di:1 + di + rows, 1 + dj:1 + dj + cols]
 
-  at_goal0 = ~(d[agent[0], agent[1]] > 0)
-  _, (cells, stopped, lengths) = jax.lax.scan(
-      step, (agent, jnp.float32(0.0), at_goal0), None, length=cfg.path_cells - 1)
-  cells = jnp.concatenate([agent[None], cells])
-  valid = jnp.concatenate([jnp.ones((1,), bool), ~stopped])
-  lengths = jnp.concatenate([jnp.zeros((1,), jnp.float32), lengths])
-  return jnp.where(valid[:, None], cells, -1), valid, lengths
+  best = jnp.full(d.shape, INF, jnp.float32)
+  arg = jnp.zeros(d.shape, jnp.int32)
+  moves, lengths = _moves(cfg.connectivity)
+  for k, ((di, dj), w) in enumerate(zip(moves, lengths)):
+    nb = tap(di, dj)
+    ok = nb >= 0
+    if di and dj:
+      ok = ok & (tap(di, 0) >= 0) & (tap(0, dj) >= 0)
+    score = jnp.where(ok, nb, INF) + w
+    better = score < best
+    best = jnp.where(better, score, best)
+    arg = jnp.where(better, k, arg)
+  di = jnp.array([m[0] for m in moves], jnp.int32)[arg]
+  dj = jnp.array([m[1] for m in moves], jnp.int32)[arg]
+  idx = jnp.arange(rows * cols, dtype=jnp.int32).reshape(rows, cols)
+  has = (d > 0) & (d < INF) & (best < INF)
+  return jnp.where(has, idx + di * cols + dj, idx).reshape(-1)
+
+
+def _doubling_rounds(n: int, cfg: PlannerConfig) -> int:
+  """Pointer-doubling rounds that cover any parent chain: hops <= d / cell, and d <= k + 1
+  (certified) or <= sqrt(2) k (converged after k steps) for the wavefront; N^2 bounds all."""
+  hops = n * n
+  if cfg.method == "wavefront":
+    hops = min(hops, int(math.ceil(SQRT2 * cfg.max_iterations)) + 2)
+  return max(1, int(math.ceil(math.log2(hops + 1))))
+
+
+def _path(d: jax.Array, agent: jax.Array, goal: jax.Array, cfg: PlannerConfig):
+  """The first `path_cells` cells of the shortest path agent -> goal on a field from the agent.
+
+  The path is the goal's parent chain, reversed. Its part within path_cells - 1 cells of the
+  agent (field value <= path_cells - 1, which holds at most that many moves) is found
+  without walking the chain: pointers that stop at such cells are doubled (ptr <- ptr[ptr],
+  `_doubling_rounds` full-array gathers), which jumps from the goal to the chain's first
+  cell within reach (the anchor); the path_cells-step walk from the anchor back to the agent
+  is then reversed.
+
+  Returns (cells [P, 2] int32 crop coordinates from the agent, -1 padded; valid [P] bool).
+  """
+  n = d.shape[1]
+  parent = _parents(d, cfg)
+  idx = jnp.arange(d.size, dtype=jnp.int32)
+  flat = d.reshape(-1)
+  reach = cfg.path_cells - 1
+  ptr = jnp.where((flat >= 0) & (flat <= reach), idx, parent)
+  ptr = jax.lax.fori_loop(0, _doubling_rounds(n, cfg), lambda _, q: q[q], ptr)
+  anchor = ptr[goal[0] * n + goal[1]]
+  a_flat = agent[0] * n + agent[1]
+
+  def step(c, _):
+    nxt = parent[c]
+    return nxt, c
+
+  _, back = jax.lax.scan(step, anchor, None, length=cfg.path_cells)   # anchor ... agent
+  at_agent = back == a_flat
+  count = jnp.where(jnp.any(at_agent), jnp.argmax(at_agent) + 1, 0)  # cells anchor..agent
+  i = jnp.arange(cfg.path_cells)
+  fwd = back[jnp.clip(count - 1 - i, 0, cfg.path_cells - 1)]
+  valid = i < count
+  # A chain that does not reach the agent (cannot happen on a relaxed field): stay.
+  valid = jnp.where(count > 0, valid, i == 0)
+  fwd = jnp.where(count > 0, fwd, a_flat)
+  cells = jnp.stack([fwd // n, fwd % n], axis=-1).astype(jnp.int32)
+  return jnp.where(valid[:, None], cells, -1), valid
 
 
 # The packed storages of `registration` (PackedMap, BitMap); looked up by name so that this
@@ -747,18 +784,26 @@ def plan(global_map: jax.Array, collision_map: jax.Array, pose: jax.Array, goal:
   origin, goal_in, clamped = crop_window(agent, goal, m, cfg)
   free = crop_traversable(global_map, collision_map, origin, agent, cfg)
   a, g = agent - origin, goal_in - origin
-  d, src, reachable, converged, iterations = _solve(free, a, g, cfg)
-  cells, valid, lengths = _descend(d, a, cfg)
-  within = valid & (lengths <= cfg.local_goal_distance / cfg.cell_size + 1e-4)
-  t = jnp.max(jnp.where(within, jnp.arange(cfg.path_cells), 0))
-  lg = cells[t] + origin
-  return Plan(
-      local_goal=cell_to_xy(lg, m, cfg.cell_size), local_goal_cell=lg,
-      path=jnp.where(valid[:, None], cells + origin, -1),
-      path_length=jnp.sum(valid).astype(jnp.int32),
-      distance=d[a[0], a[1]] * cfg.cell_size, reachable=reachable, goal=src + origin,
-      clamped=clamped, converged=converged, iterations=iterations,
-      field=to_metres(d, cfg), origin=origin)
+  d, used, reachable, converged, iterations = _solve(free, a, g, cfg)
+  cells, valid = _path(d, a, used, cfg)
+  moves = jnp.where(valid[1:, None] & valid[:-1, None], cells[1:] - cells[:-1], 0)
+  along = jnp.concatenate([jnp.zeros((1,), jnp.float32),
+                           jnp.cumsum(jnp.sqrt(jnp.sum(moves * moves, -1).astype(jnp.float32)))])
+  within = valid & (along <= cfg.local_goal_distance / cfg.cell_size + 1e-4)
+  lg = cells[jnp.max(jnp.where(within, jnp.arange(cfg.path_cells), 0))]
+  # The local-goal field: distances to the local goal over a local_window^2 window.
+  w = cfg.local_window
+  lstart = jnp.clip(lg - w // 2, 0, cfg.crop - w)
+  lfree = jax.lax.dynamic_slice(free, (lstart[0], lstart[1]), (w, w))
+  ld, _, _ = relax_until(init_field(lfree, lg - lstart), cfg)
+  return Plan(local_goal=cell_to_xy(lg + origin, m, cfg.cell_size),
+              local_goal_cell=lg + origin,
+              path=jnp.where(valid[:, None], cells + origin, -1),
+              path_length=jnp.sum(valid).astype(jnp.int32),
+              distance=d[used[0], used[1]] * cfg.cell_size, reachable=reachable,
+              goal=used + origin, clamped=clamped, converged=converged,
+              iterations=iterations, field=to_metres(d, cfg), origin=origin,
+              local_field=to_metres(ld, cfg), local_origin=lstart + origin)
 
 
 def geodesic_distance_to(field: jax.Array, cell: jax.Array,

@@ -12,7 +12,7 @@ from jaxplore.nav import planner as P
 
 from test_planner import C, CELL, M, grid_graph
 
-PCFG = P.PlannerConfig(crop=48, crop_margin=4)
+PCFG = P.PlannerConfig(crop=48, crop_margin=4, local_goal_distance=1.0, local_window=44)
 CFG = F.FrontierConfig(planner=PCFG)
 
 

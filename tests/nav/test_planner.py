@@ -1,4 +1,5 @@
 """The on-device planner against scipy's Dijkstra and scikit-fmm, and its rules, on CPU."""
+import dataclasses
 import math
 
 import jax
@@ -13,7 +14,9 @@ from jaxplore.nav import planner as P
 CELL = 0.05
 M = 65                                    # test map, centre cell c = 32
 C = M // 2
-CFG = P.PlannerConfig(crop=48, crop_margin=4, path_cells=96)
+# A 48-cell crop holds a 1.0 m local goal's 44-cell window (the default 1.25 m needs 53).
+CFG = P.PlannerConfig(crop=48, crop_margin=4, path_cells=96, local_goal_distance=1.0,
+                      local_window=44)
 
 
 def grid_graph(free: np.ndarray, connectivity: int = 8):
@@ -175,11 +178,22 @@ def test_plan_follows_a_shortest_path_and_picks_the_local_goal():
   assert np.hypot(*(lg - agent)) * CELL <= CFG.local_goal_distance + 1e-6
   np.testing.assert_allclose(np.asarray(out.local_goal), [(lg[1] - C) * CELL,
                                                          (lg[0] - C) * CELL], atol=1e-6)
-  # The field, read back through geodesic_distance_to, is the distance from the goal.
+  # The field, read back through geodesic_distance_to, is the distance from the agent.
+  ref_a = dijkstra(window, agent - o)
   d_lg = float(P.geodesic_distance_to(out.field, jnp.asarray(lg), out.origin))
-  assert abs(d_lg - ref[tuple(lg)]) < 1e-4
-  assert abs(float(out.distance) - d_lg - along[t]) < 1e-4
+  assert abs(d_lg - ref_a[tuple(lg - o)]) < 1e-4 and abs(d_lg - along[t]) < 1e-4
   assert float(P.geodesic_distance_to(out.field, jnp.array([0, 0]), out.origin)) == math.inf
+  # The local-goal field: distances to the local goal over its window (the reward's d).
+  lo = np.asarray(out.local_origin)
+  w = CFG.local_window
+  assert np.all(lo - o >= 0) and np.all(lo - o + w <= CFG.crop)
+  local = free[lo[0]:lo[0] + w, lo[1]:lo[1] + w]
+  ref_l = dijkstra(local, lg - lo)
+  got = np.asarray(out.local_field)
+  np.testing.assert_array_equal(np.isfinite(got), np.isfinite(ref_l))
+  np.testing.assert_allclose(got[np.isfinite(ref_l)], ref_l[np.isfinite(ref_l)], atol=1e-4)
+  d_agent = float(P.geodesic_distance_to(out.local_field, jnp.asarray(agent), out.local_origin))
+  assert abs(d_agent - ref_l[tuple(agent - lo)]) < 1e-4
 
 
 def test_near_goal_is_the_local_goal():
@@ -338,20 +352,34 @@ def test_vmapped_batch_equals_per_item_and_does_not_recompile():
   np.testing.assert_array_equal(np.asarray(again.goal), np.asarray(batch.goal)[::-1])
 
 
-def test_iteration_cap_stays_put():
-  cfg = P.PlannerConfig(crop=48, crop_margin=4, path_cells=96, max_iterations=8, unroll=8)
+def test_iteration_cap_heads_for_the_nearest_reached_cell():
+  """Capped at 8 steps, the field holds the cells within 8 moves; the goal used is the one
+  of them nearest to the goal (hop counts by scipy's unweighted BFS on the same graph)."""
+  cfg = dataclasses.replace(CFG, max_iterations=8, unroll=8)
+  m = rooms_map()
   agent, goal = np.array([20, 12]), np.array([45, 45])
-  out = jax.jit(P.plan, static_argnums=(4,))(jnp.asarray(rooms_map()), jnp.zeros((M, M), bool),
+  out = jax.jit(P.plan, static_argnums=(4,))(jnp.asarray(m), jnp.zeros((M, M), bool),
                                              _pose(agent), jnp.asarray(goal), cfg)
-  assert not bool(out.converged) and not bool(out.reachable)
-  np.testing.assert_array_equal(np.asarray(out.goal), agent)
-  np.testing.assert_array_equal(np.asarray(out.local_goal_cell), agent)
-  assert int(out.path_length) == 1 and float(out.distance) == 0.0
+  assert not bool(out.converged) and not bool(out.reachable) and int(out.iterations) == 8
+  free = np.asarray(P.traversable(jnp.asarray(m), None, cfg, jnp.asarray(agent)))
+  window, o = _crop(free, out, cfg.crop)
+  g = grid_graph(window)
+  g.data[:] = 1.0
+  hops = csgraph.dijkstra(g, directed=False, indices=(agent - o)[0] * cfg.crop
+                          + (agent - o)[1]).reshape(window.shape)
+  ii, jj = np.nonzero(hops <= 8)
+  d2 = (ii + o[0] - goal[0]) ** 2 + (jj + o[1] - goal[1]) ** 2
+  k = np.lexsort((jj, ii, d2))[0]
+  np.testing.assert_array_equal(np.asarray(out.goal), [ii[k] + o[0], jj[k] + o[1]])
+  cells, along = _check_path(out, free, cfg)
+  assert tuple(cells[-1]) == tuple(np.asarray(out.goal))
+  assert abs(along[-1] - float(out.distance)) < 1e-4
 
 
 @pytest.mark.parametrize("kwargs,name", [
     (dict(connectivity=6), "connectivity"), (dict(crop=4), "crop"),
     (dict(crop=48, crop_margin=30), "crop_margin"), (dict(method="astar"), "method"),
+    (dict(crop=48), "local_window"),
     (dict(path_cells=10), "path_cells"), (dict(obstacle_threshold=1.5), "obstacle_threshold"),
     (dict(collision_near=0.5), "collision_near"), (dict(max_iterations=0), "max_iterations")])
 def test_bad_config_names_the_field(kwargs, name):
@@ -363,3 +391,26 @@ def test_map_smaller_than_crop_is_refused():
   with pytest.raises(ValueError, match="lower PlannerConfig.crop"):
     P.plan(jnp.zeros((50, 50, 2)), jnp.zeros((50, 50), bool), jnp.zeros(3), jnp.zeros(2, int),
            CFG)
+
+
+def test_bench_planner_rows(tmp_path):
+  """`jaxplore bench planner` on a tiny crop: JAX rows and both peers on the same problems,
+  appended to the CSV with the common stamp."""
+  import argparse
+  import csv as csv_lib
+  pytest.importorskip("skfmm")
+  pytest.importorskip("pyastar2d")
+  from jaxplore.bench import planner as bench
+  out = tmp_path / "planner.csv"
+  a = argparse.Namespace(batch="2", crop=64, family="small", methods="wavefront",
+                         peers="scikit-fmm,pyastar2d", scenes=2, repeats=1, warmup=0, unroll=8,
+                         seed=0, peer_workers=1, csv=str(out), json=False)
+  rows = bench.main(a)
+  assert [r["impl"].split()[0] for r in rows] == ["jax", "scikit-fmm", "pyastar2d"]
+  assert all(r["plans_per_s"] > 0 and r["batch"] == 2 for r in rows)
+  assert rows[0]["steps_max"] >= 1 and rows[0]["unit_bytes"] > 0
+  assert rows[0]["speedup_vs_scikit_fmm"] > 0 and rows[0]["speedup_vs_pyastar2d"] > 0
+  assert rows[1]["solved_share"] == 1.0 and rows[2]["solved_share"] == 1.0
+  with open(out) as f:
+    written = list(csv_lib.DictReader(f))
+  assert len(written) == 3 and written[0]["command"].startswith("jaxplore bench planner")
