@@ -9,14 +9,26 @@ import sys
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
 
+EXPLORE_FLAGS = ("family", "split", "index", "steps", "seed", "noise", "frame_every", "out",
+                 "mapper_checkpoint", "pose_input", "captioner_checkpoint")
+DEFAULT_EXPLORE_CONFIG = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(
+    __file__))), "configs", "explore", "default.py")
+
+
 def _explore(a):
-  from jaxplore.explore import ExploreArgs, explore
-  summary = explore(ExploreArgs(family=a.family, split=a.split, index=a.index, steps=a.steps,
-                                seed=a.seed, out=a.out, noise=a.noise,
-                                frame_every=a.frame_every,
-                                mapper_checkpoint=a.mapper_checkpoint,
-                                pose_input=a.pose_input,
-                                captioner_checkpoint=a.captioner_checkpoint))
+  import dataclasses
+  from jaxplore.explore import ExploreConfig, explore
+  from jaxplore.train import config as config_lib
+  if a.config is None and os.path.isfile(DEFAULT_EXPLORE_CONFIG):
+    a.config = DEFAULT_EXPLORE_CONFIG
+  if a.config is not None:
+    values = config_lib.load_config(a.config, a.overrides).to_dict()
+  else:  # an installed package without the repo's configs/: the same defaults
+    values = config_lib.apply_overrides(
+        __import__("ml_collections").ConfigDict(dataclasses.asdict(ExploreConfig())),
+        a.overrides).to_dict()
+  values.update({k: getattr(a, k) for k in EXPLORE_FLAGS if getattr(a, k) is not None})
+  summary = explore(ExploreConfig(**values))
   print(json.dumps({k: v for k, v in summary.items() if k not in ("report", "captions")},
                    indent=2))
   print(f"report: {summary['report']}")
@@ -30,20 +42,16 @@ def _scene(a):
 
 
 def _train_mapper(a):
-  from jaxplore.train import config as config_lib
-  from jaxplore.train import mapper
-  cfg = config_lib.load_config(a.config, a.overrides)
-  workdir = a.workdir or os.path.join("runs", "mapper-" + os.path.splitext(
-      os.path.basename(a.config))[0])
-  try:
-    summary = mapper.train(cfg, workdir)
-  except FloatingPointError as err:  # reported like bad input: message, exit status 2
-    raise ValueError(str(err)) from err
-  print(json.dumps(summary, indent=2))
+  _train_job("mapper", a)
 
 
 def _train_job(module: str, a):
-  """`train clip` / `train captioner`: config + overrides → the job's train()."""
+  """`train mapper | clip | captioner`: config + overrides -> the job's train().
+
+  A non-finite stop, a file-system failure (read-only or full disk, a damaged checkpoint:
+  `checkpoint.StorageError`, one line naming the path and the fix) and a missing checkpoint
+  are reported like bad input: `jaxplore train: error: ...`, exit status 2, no traceback.
+  """
   import importlib
   from jaxplore.train import config as config_lib
   job = importlib.import_module(f"jaxplore.train.{module}")
@@ -52,8 +60,9 @@ def _train_job(module: str, a):
       os.path.basename(a.config))[0])
   try:
     summary = job.train(cfg, workdir)
-  except FloatingPointError as err:  # reported like bad input: message, exit status 2
-    raise ValueError(str(err)) from err
+  except (FloatingPointError, OSError) as err:
+    raise ValueError(" ".join(str(err).split()) if isinstance(err, OSError) else str(err)
+                     ) from err
   print(json.dumps(summary, indent=2))
 
 
@@ -65,43 +74,86 @@ def _train_captioner(a):
   _train_job("captioner", a)
 
 
+def _evaluate_mapper(a):
+  from jaxplore.bench import common
+  from jaxplore.eval import mapper
+  cfg = mapper.MapperEvalConfig(
+      checkpoint=a.checkpoint, family=a.family, episodes=a.episodes, steps=a.steps,
+      seed=a.seed, noise=a.noise, chunk=a.chunk, scan_match=a.scan_match,
+      pose_reference=a.pose_reference, pose_input=a.pose_input,
+      pose_estimator=a.pose_estimator)
+  rows = mapper.evaluate_mapper(cfg)
+  print("\n" + mapper.format_table(rows, cfg))
+  command = "jaxplore evaluate mapper " + " ".join(
+      f"--{k.replace('_', '-')}={getattr(a, k)}" for k in (
+          "checkpoint", "family", "episodes", "steps", "seed", "noise", "chunk",
+          "pose_reference", "pose_input", "pose_estimator")) + (
+      "" if a.scan_match else " --no-scan-match")
+  common.finish(rows, command, a.csv, print_json=False)
+
+
 def _plot_curves(a):
   from jaxplore.report import curves
   keys = [k for k in a.keys.split(",") if k]
   print(curves.plot_curves(curves.load_runs(a.runs), a.out, keys or None, title=a.title))
 
 
+def _data_views(a):
+  from jaxplore.caption.views import generate_views
+  path = generate_views(a.split, a.count, a.out, family=a.family, size=a.size, seed=a.seed,
+                        progress=True, workers=a.workers)
+  print(json.dumps(dict(out=path, images=a.count, family=a.family, split=a.split,
+                        size=a.size, seed=a.seed)))
+
+
+def _evaluate_captioner(a):
+  from jaxplore.eval import evaluate_captioner as ev
+  try:
+    result = ev.run(ev.Request(checkpoint=a.checkpoint, rescore=a.rescore,
+                               coco=not a.no_coco, split=a.split, beam=a.beam, data=a.data,
+                               max_images=a.max_images, out=a.out))
+  except OSError as err:   # no or a damaged checkpoint: one line, like bad input
+    raise ValueError(" ".join(str(err).split())) from err
+  print(ev.format_table(result))
+
+
 def main(argv=None):
   p = argparse.ArgumentParser(prog="jaxplore", description=__doc__)
   sub = p.add_subparsers(dest="command", required=True)
 
-  e = sub.add_parser("explore", help="run the agent in one apartment and write a report")
-  e.add_argument("--family", default="small", choices=["small", "large"])
-  e.add_argument("--split", default="val", choices=["train", "val", "test"])
-  e.add_argument("--index", type=int, default=0, help="apartment index within the split")
-  e.add_argument("--steps", type=int, default=300, help="episode length in actions")
-  e.add_argument("--seed", type=int, default=0, help="PRNG seed (start pose, noise, policy)")
-  e.add_argument("--noise", type=float, default=1.0,
-                 help="actuation/odometry noise multiplier (0 = noise-free)")
-  e.add_argument("--frame-every", type=int, default=50, help="steps between report frames")
+  e = sub.add_parser("explore", help="run the agent in one apartment and write a report",
+                     epilog="Defaults come from configs/explore/default.py (--config FILE for "
+                     "another); flags and --config.KEY=VALUE override it.")
+  e.add_argument("--config", default=None, metavar="FILE",
+                 help="explore config file (default configs/explore/default.py)")
+  e.add_argument("--family", default=None, choices=["small", "large"])
+  e.add_argument("--split", default=None, choices=["train", "val", "test"])
+  e.add_argument("--index", type=int, default=None, help="apartment index within the split")
+  e.add_argument("--steps", type=int, default=None, help="episode length in actions (300)")
+  e.add_argument("--seed", type=int, default=None,
+                 help="PRNG seed (start pose, noise, policy; 0)")
+  e.add_argument("--noise", type=float, default=None,
+                 help="actuation/odometry noise multiplier (0 = noise-free; 1)")
+  e.add_argument("--frame-every", type=int, default=None,
+                 help="steps between report frames (50)")
   e.add_argument("--out", default=None, help="report folder (default runs/explore-<time>)")
-  e.add_argument("--mapper-checkpoint", default="auto", metavar="DIR",
+  e.add_argument("--mapper-checkpoint", default=None, metavar="DIR",
                  help="mapper + pose estimator weights: a `jaxplore train mapper` workdir; "
                       "'auto' (default) uses weights/mapper/ if it holds a checkpoint, else "
                       "'scan-match': the geometric mapper with the parameter-free "
                       "scan-matching pose estimator; 'none': the geometric mapper with raw "
                       "odometry")
-  e.add_argument("--pose-input", default="auto", choices=["auto", "local", "projection"],
+  e.add_argument("--pose-input", default=None, choices=["auto", "local", "projection"],
                  help="what a checkpoint's pose estimator sees: its mapper's local maps, or "
                       "the geometric projection of the depth, registered into a second "
                       "global map (navigator_maps.NavMapConfig.pose_input); 'auto' "
                       "(default): the projection for a scan matcher without a CNN head, "
                       "else the local maps")
-  e.add_argument("--captioner-checkpoint", default="auto", metavar="DIR",
+  e.add_argument("--captioner-checkpoint", default=None, metavar="DIR",
                  help="captioner weights (a `jaxplore train captioner` workdir) to caption the "
                       "view every 25 steps; 'auto' (default) uses weights/captioner/ if it holds "
                       "a checkpoint; 'none' explores without captions")
-  e.set_defaults(fn=_explore)
+  e.set_defaults(fn=_explore, overrides=[])
 
   s = sub.add_parser("scene", help="write an apartment's floor plan and rendered views")
   s.add_argument("--family", default="small", choices=["small", "large"])
@@ -123,8 +175,7 @@ def main(argv=None):
   dv.add_argument("--seed", type=int, default=0, help="dataset seed (poses, captions)")
   dv.add_argument("--workers", type=int, default=1,
                   help="parallel processes (the host half bounds it on a GPU)")
-  dv.add_argument("--shard", default=None, metavar="I/N", help=argparse.SUPPRESS)
-  dv.set_defaults(fn=lambda a: __import__("jaxplore.caption.views", fromlist=["cli"]).cli(a))
+  dv.set_defaults(fn=_data_views)
 
   t = sub.add_parser("train", help="train a part (mapper: the mapper + pose estimator)")
   tsub = t.add_subparsers(dest="part", required=True)
@@ -173,8 +224,32 @@ def main(argv=None):
                   help="JSON path (default <checkpoint>/eval-<split>-beam<k>.json, "
                        "...-nococo.json with --no-coco; with --rescore, next to FILE without "
                        "its -nococo suffix)")
-  ec.set_defaults(fn=lambda a: __import__("jaxplore.eval.evaluate_captioner",
-                                          fromlist=["cli"]).cli(a))
+  ec.set_defaults(fn=_evaluate_captioner)
+
+  em = evsub.add_parser("mapper", help="whole-episode map (IoU, Acc, AS) and pose quality "
+                        "of the mapping pipelines on validation apartments (eval/mapper.py)")
+  em.add_argument("--checkpoint", default="weights/mapper",
+                  help="a `jaxplore train mapper` workdir (or shipped weights), or 'none' "
+                       "for the geometric pipelines only")
+  em.add_argument("--family", choices=("small", "large"), default="small")
+  em.add_argument("--episodes", type=int, default=4, help="val apartments 0..N-1")
+  em.add_argument("--steps", type=int, default=1000)
+  em.add_argument("--seed", type=int, default=0)
+  em.add_argument("--noise", type=float, default=1.0)
+  em.add_argument("--chunk", type=int, default=50, help="steps per compiled scan")
+  em.add_argument("--scan-match", action=argparse.BooleanOptionalAction, default=True,
+                  help="also run the parameter-free scan-matching pose estimator")
+  em.add_argument("--pose-reference", choices=("global", "previous"), default="global",
+                  help="what the pose estimators match l_t against (navigator_maps)")
+  em.add_argument("--pose-input", choices=("local", "projection"), default="projection",
+                  help="what the neural pipeline's pose estimator sees: the depth projection "
+                       "(default) or the mapper's local maps (navigator_maps)")
+  em.add_argument("--pose-estimator", choices=("checkpoint", "scan-match"),
+                  default="checkpoint",
+                  help="the neural pipeline's pose estimator: the checkpoint's, or the "
+                       "parameter-free scan matcher (compares mappers at equal pose)")
+  em.add_argument("--csv", default=None, help="append one row per pipeline to this CSV")
+  em.set_defaults(fn=_evaluate_mapper)
 
   pl = sub.add_parser("plot", help="pictures of finished runs (curves: learning curves)")
   plsub = pl.add_subparsers(dest="picture", required=True)
@@ -246,7 +321,8 @@ def main(argv=None):
 
   a, unknown = p.parse_known_args(argv)
   if unknown:
-    if getattr(a, "fn", None) not in (_train_mapper, _train_clip, _train_captioner) or any(
+    if getattr(a, "fn", None) not in (_explore, _train_mapper, _train_clip,
+                                      _train_captioner) or any(
         not u.startswith("--config.") for u in unknown):
       p.error(f"unrecognized arguments: {' '.join(unknown)}")
     a.overrides = unknown

@@ -7,7 +7,7 @@ import os
 
 import pytest
 
-from jaxplore.explore import ExploreArgs, explore
+from jaxplore.explore import ExploreConfig, explore
 
 NEW_KEYS = ("map_iou", "map_iou_free", "map_iou_occupied", "map_acc_m2", "map_as_m2",
             "map_as_percent", "pose_final_m", "pose_mean_m", "pose_final_deg", "pose_mean_deg",
@@ -16,7 +16,7 @@ NEW_KEYS = ("map_iou", "map_iou_free", "map_iou_occupied", "map_acc_m2", "map_as
 
 def test_explore_reports_map_and_pose_metrics(tmp_path):
   out = str(tmp_path / "ep")
-  summary = explore(ExploreArgs(steps=20, chunk=10, frame_every=10, out=out,
+  summary = explore(ExploreConfig(steps=20, chunk=10, frame_every=10, out=out,
                                 mapper_checkpoint="none"))
   with open(os.path.join(out, "episode.json")) as f:
     ep = json.load(f)
@@ -39,7 +39,7 @@ def test_explore_reports_map_and_pose_metrics(tmp_path):
 
 def test_explore_refuses_a_missing_checkpoint(tmp_path):
   with pytest.raises(ValueError, match="mapper-checkpoint"):
-    explore(ExploreArgs(steps=1, out=str(tmp_path / "x"),
+    explore(ExploreConfig(steps=1, out=str(tmp_path / "x"),
                         mapper_checkpoint=str(tmp_path / "nothing")))
 
 
@@ -77,22 +77,22 @@ def test_bench_mapper_runs_on_cpu(tmp_path):
   assert bench.peak_flops("cpu") is None
 
 
-def test_load_mapping_resolves_auto_choices(monkeypatch, tmp_path):
-  from jaxplore import explore
+def test_select_mapping_resolves_auto_choices(monkeypatch, tmp_path):
+  from jaxplore.mapping import pipelines
   from jaxplore.sim.env import EnvConfig
   camera = EnvConfig().camera
   # The shipped scan-matching checkpoint (no CNN head) gets the projection as pose input,
   # the CNN one of weights/mapper-cpu-small its own local maps.
-  cfg, models = explore.load_mapping("weights/mapper-cpu-l101", camera)
-  assert cfg.pose_input == "projection" and cfg.local.size == 101
-  cfg, _ = explore.load_mapping("weights/mapper-cpu-small", camera)
-  assert cfg.pose_input == "local" and cfg.local.size == 61
-  cfg, _ = explore.load_mapping("weights/mapper-cpu-small", camera, pose_input="projection")
-  assert cfg.pose_input == "projection"
+  p = pipelines.select_mapping("weights/mapper-cpu-l101", camera)
+  assert p.cfg.pose_input == "projection" and p.cfg.local.size == 101
+  p = pipelines.select_mapping("weights/mapper-cpu-small", camera)
+  assert p.cfg.pose_input == "local" and p.cfg.local.size == 61
+  p = pipelines.select_mapping("weights/mapper-cpu-small", camera, pose_input="projection")
+  assert p.cfg.pose_input == "projection"
   # --mapper-checkpoint auto without weights/mapper/: the scan matcher, not raw odometry.
-  monkeypatch.setattr(explore, "DEFAULT_WEIGHTS", str(tmp_path / "no-weights"))
-  cfg, models = explore.load_mapping("auto", camera)
-  assert models["name"] == "geometric projection + scan matching"
-  assert models["map_fn"] is None and models["params"] == {"pose": None}
+  monkeypatch.setattr(pipelines, "DEFAULT_WEIGHTS", str(tmp_path / "no-weights"))
+  p = pipelines.select_mapping("auto", camera)
+  assert p.name == "geometric projection + scan matching"
+  assert p.map_fn is None and p.params == {"pose": None}
   with pytest.raises(ValueError, match="pose_input must be one of"):
-    explore.load_mapping("none", camera, pose_input="sideways")
+    pipelines.select_mapping("none", camera, pose_input="sideways")

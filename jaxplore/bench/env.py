@@ -1,7 +1,9 @@
 """`jaxplore bench env`: env-steps/s of physics only, rendering only and the full step.
 
 Each measurement compiles first (timed apart), then runs `--steps` steps inside one jitted
-`lax.scan` and blocks on the result. Peers (`--peers`), on the same apartments, actions and
+`lax.scan` and blocks on the result: the physics-only and full rows through the agent
+rollout (`nav.rollout`, uniformly random actions, no mapping), the render-only rows on
+jittered start poses. Peers (`--peers`), on the same apartments, actions and
 substeps: MuJoCo C physics through `mujoco.rollout` on all cores (open-loop wheel commands of
 the same magnitude: the same contact work per substep), and MuJoCo's OpenGL renderer
 (`mujoco.Renderer`) for the same 128x128 camera, RGB + depth + segmentation.
@@ -17,8 +19,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxplore.bench import common
+from jaxplore.nav import rollout as nav_rollout
+from jaxplore.nav import scripted
 from jaxplore.scenes import generate
-from jaxplore.sim import mjcf
+from jaxplore.sim import mjcf, wrappers
 from jaxplore.sim.camera import CameraConfig
 from jaxplore.sim.env import EnvConfig, LocoBotEnv
 from jaxplore.sim.render import render
@@ -49,21 +53,32 @@ def _time(fn, *args):
   return compile_s, run_s, temp
 
 
+class _PhysicsOnly(wrappers.Wrapper):
+  """Steps without rendering: the physics-only rows."""
+
+  def step(self, state, action):
+    return self.env.move(state, action)
+
+
 def measure_jax(family: str, batch: int, steps: int, config: EnvConfig = EnvConfig()):
   """Rows for physics-only, render-only and full-step throughput at one batch size."""
   env = LocoBotEnv(config)
   scenes, _ = _scenes(family, batch)
   scenes = jax.device_put(scenes)
   keys = jax.random.split(jax.random.PRNGKey(0), batch)
-  state = jax.jit(jax.vmap(env.reset))(keys, scenes)
-  jax.block_until_ready(state)
-  state_bytes = _bytes(state) // batch
 
-  def rollout(step_fn, state, key):
-    def body(s, k):
-      a = jax.random.randint(k, (batch,), 0, 3)
-      return step_fn(s, a), ()
-    s, _ = jax.lax.scan(body, state, jax.random.split(key, steps))
+  def agent(env):   # uniformly random actions, no mapping: the env's cost alone
+    return nav_rollout.Agent(env=env, policy=scripted.uniform_random, policy_init=lambda: ())
+
+  full, physics = agent(env), agent(_PhysicsOnly(env))
+  reset = nav_rollout.batched(functools.partial(nav_rollout.reset, full))
+  state = jax.jit(reset)(keys, keys, scenes)
+  jax.block_until_ready(state)
+  state_bytes = _bytes(state.env) // batch
+
+  def rollout(agent, state):
+    run = nav_rollout.batched(functools.partial(nav_rollout.rollout, agent, steps=steps))
+    s, _ = run(state, None)
     return s  # the whole state, so XLA cannot drop any of the work as dead code
 
   def render_only(scenes, poses, key):
@@ -81,9 +96,9 @@ def measure_jax(family: str, batch: int, steps: int, config: EnvConfig = EnvConf
   device = jax.devices()[0].device_kind
   rows = []
   for mode, fn, args in [
-      ("physics", jax.jit(lambda s, k: rollout(jax.vmap(env.move), s, k).pose), (state, key)),
-      ("render", jax.jit(render_only), (scenes, state.pose, key)),
-      ("full", jax.jit(functools.partial(rollout, jax.vmap(env.step))), (state, key))]:
+      ("physics", jax.jit(lambda s: rollout(physics, s).env.pose), (state,)),
+      ("render", jax.jit(render_only), (scenes, state.env.pose, key)),
+      ("full", jax.jit(functools.partial(rollout, full)), (state,))]:
     compile_s, run_s, temp = _time(fn, *args)
     rows.append(dict(impl=f"jax (box budget {config.camera.box_budget or 'all'})", mode=mode, family=family, batch=batch, steps=steps,
                      env_steps_per_s=batch * steps / run_s, compile_s=compile_s,

@@ -14,7 +14,9 @@ Modes (each row one batch size B):
              the same with the pose estimator's CNN alone on the sensor delta
              (`PoseConfig(scan_match=None)`, the pose estimator before the scan matcher):
              what the scan-matching cost volume costs inside the neural pipeline.
-Inference runs `--steps` steps of the vmapped `map_step` in ONE jitted `lax.scan`; training
+Inference runs `--steps` steps of the agent rollout (`nav.rollout`, vmapped over B) in ONE
+jitted `lax.scan`, with `ReplayEnv` (one rendered frame, replayed) in place of the
+simulator, so the rows are the mapping pipeline's cost alone; training
 runs `--steps` calls of the jitted, donated train step. Compilation is timed apart, one
 warm-up run follows, then the timed run ends in `block_until_ready`.
 
@@ -24,8 +26,8 @@ MFU = achieved FLOP/s / peak dense bf16 FLOP/s of the device (`PEAK_BF16`); on a
 the table (CPU included) MFU is null and the row says why. In float32 the bf16 peak is not
 reachable, so compare MFU between rows of the same dtype.
 
-The observation is one rendered view of a validation apartment, tiled over the batch; each
-step perturbs it by the step index, so XLA cannot hoist the mapper out of the loop.
+The observation is one rendered view of a validation apartment, the same for every robot;
+each step perturbs it by the step index, so XLA cannot hoist the mapper out of the loop.
 
 `--profile DIR` traces `--profile-calls` more calls of each point (`bench.profile`): the
 device-time breakdown is printed and appended to DIR/kernels.csv, the trace kept in DIR.
@@ -38,6 +40,7 @@ import time
 
 import jax
 import jax.numpy as jnp
+from flax import struct
 
 from jaxplore.bench import common
 from jaxplore.bench import profile as profile_lib
@@ -46,6 +49,7 @@ from jaxplore.mapping import navigator_maps
 from jaxplore.mapping import pose as pose_lib
 from jaxplore.mapping import registration
 from jaxplore.mapping import train as train_lib
+from jaxplore.nav import rollout
 
 MODES = ("geometric", "scan-match", "neural", "train", "neural-cnn", "train-cnn")
 
@@ -105,9 +109,47 @@ def _time_compiled(compiled, args, steps_per_call: int, calls: int = 1):
   return (time.perf_counter() - t) / (steps_per_call * calls)
 
 
+@struct.dataclass
+class ReplayState:
+  """The fields of `sim.env.State` the agent rollout reads, for `ReplayEnv`."""
+  obs: dict
+  odometry: jax.Array
+  pose: jax.Array
+  collided: jax.Array
+  step: jax.Array
+  done: jax.Array
+
+
+class ReplayEnv:
+  """A stand-in env for one robot that replays one rendered frame, moving 5 cm and 0.17 rad
+  per step (registration moves every time): the mapping pipeline's cost inside the agent
+  rollout (`nav.rollout`), without the simulator's. Step t perturbs the frame by t, so XLA
+  cannot hoist the mapper out of the loop."""
+
+  def __init__(self, obs: dict):
+    self.obs = {"rgb": obs["rgb"], "depth": obs["depth"]}
+
+  def reset(self, key, scene=None) -> ReplayState:
+    z = jnp.zeros(3, jnp.float32)
+    return ReplayState(obs=self.obs, odometry=z, pose=z, collided=jnp.bool_(False),
+                       step=jnp.int32(0), done=jnp.bool_(False))
+
+  def step(self, state: ReplayState, action) -> ReplayState:
+    t = state.step
+    obs = dict(rgb=self.obs["rgb"] ^ (t & 1).astype(jnp.uint8),
+               depth=self.obs["depth"] * (1.0 + 1e-4 * t.astype(jnp.float32)))
+    odometry = state.odometry + jnp.array([0.05, 0.0, 0.17], jnp.float32)
+    return state.replace(obs=obs, odometry=odometry, pose=odometry, step=t + 1)
+
+
+def _forward(policy_state, observation, key):
+  return jnp.int32(0), policy_state
+
+
 def measure_inference(mode: str, batch: int, steps: int, width: float, dtype: str,
                       obs: dict, models=None, params=None, profile=None) -> dict:
-  """One row: frames/s of `steps` vmapped map_steps in one jitted scan at batch `batch`.
+  """One row: frames/s of `steps` agent-rollout steps (`ReplayEnv`, mapping `mode`) in one
+  jitted scan at batch `batch`.
 
   profile: None, or `profile(run)` (`profile.point_profiler`) given one more call.
   """
@@ -120,30 +162,19 @@ def measure_inference(mode: str, batch: int, steps: int, width: float, dtype: st
     params = {"pose": None}   # no parameters: only switches the pose estimator on
   else:
     params = None
-  step = jax.vmap(functools.partial(navigator_maps.map_step, cfg=cfg, map_fn=map_fn,
-                                    pose_fn=pose_fn), in_axes=(0, 0, 0, None))
-  rgb, depth = _tile(obs["rgb"], batch), _tile(obs["depth"], batch)
-  ms0 = jax.vmap(navigator_maps.init_map_state, in_axes=(0, None))(
-      jnp.zeros((batch, 3), jnp.float32), cfg)
-  # A forward step of 0.25 m and a 10-degree turn every step: registration moves every time.
-  odo = jnp.cumsum(jnp.tile(jnp.array([0.05, 0.0, 0.17], jnp.float32),
-                            (steps, batch, 1)), axis=0)
+  agent = rollout.Agent(env=ReplayEnv(obs), policy=_forward, policy_init=lambda: (),
+                        mapping=rollout.Mapping(cfg, map_fn, pose_fn))
+  keys = jax.random.split(jax.random.key(0), batch)
+  state = jax.jit(rollout.batched(lambda k_env, k, p: rollout.reset(agent, k_env, k, None, p),
+                                  shared=(2,)))(keys, keys, params)
+  run = rollout.batched(functools.partial(rollout.rollout, agent, steps=steps), shared=(1,))
 
-  def one(ms, rgb, depth, odo_t, t, params):
-    # Perturbing by t keeps the mapper inside the loop (no loop-invariant hoisting).
-    d = depth * (1.0 + 1e-4 * t.astype(jnp.float32))
-    r = rgb ^ (t & 1).astype(jnp.uint8)
-    return step(ms, dict(rgb=r, depth=d), odo_t, params)
-
-  def rollout(ms, rgb, depth, odo, params):
-    def body(ms, xs):
-      odo_t, t = xs
-      ms = one(ms, rgb, depth, odo_t, t, params)
-      return ms, ms.pose[:, 0]
-    return jax.lax.scan(body, ms, (odo, jnp.arange(steps, dtype=jnp.int32)))
+  def run_state(state, params):
+    state, _ = run(state, params)
+    return state   # the whole state, so XLA cannot drop any of the work as dead code
 
   t0 = time.perf_counter()
-  lowered = jax.jit(rollout).lower(ms0, rgb, depth, odo, params)
+  lowered = jax.jit(run_state).lower(state, params)
   compiled = lowered.compile()
   compile_s = time.perf_counter() - t0
   # XLA's cost analysis (jax 0.10 / CPU) counts a while-loop body once, so the compiled
@@ -151,9 +182,9 @@ def measure_inference(mode: str, batch: int, steps: int, width: float, dtype: st
   flops = _flops(lowered)
   if flops is not None and steps > 1:
     flops /= _loop_trip_factor(steps)
-  sec = _time_compiled(compiled, (ms0, rgb, depth, odo, params), steps)
+  sec = _time_compiled(compiled, (state, params), steps)
   if profile is not None:
-    profile(lambda: compiled(ms0, rgb, depth, odo, params))
+    profile(lambda: compiled(state, params))
   return _row(mode, batch, steps, width, dtype, sec, compile_s, flops,
               registration.global_map_bytes(cfg.global_))
 

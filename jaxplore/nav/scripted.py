@@ -5,7 +5,9 @@ walks forward while the corridor in front (the columns the robot's body sweeps, 
 between the floor and the camera height) is clear beyond `clearance` metres; otherwise it turns,
 towards the side whose depth is larger, and keeps turning that way for a few steps so it does
 not dither in corners; now and then it takes a random turn burst so it leaves long corridors.
-Pure JAX, for one robot: `act(policy_state, depth, key) -> (action, policy_state)`.
+Pure JAX, for one robot: `act(policy_state, depth, key) -> (action, policy_state)`;
+`make_policy(camera)` wraps it as a `nav.rollout.Policy` (it reads the observation's depth
+only). `uniform_random` is the simplest policy of all (benchmarks, baselines).
 """
 from __future__ import annotations
 
@@ -70,3 +72,16 @@ def act(state: ScriptedState, depth: jax.Array, key: jax.Array,
   action = jnp.where(turning | blocked, jnp.where(turn_left, TURN_LEFT, TURN_RIGHT), FORWARD)
   new = ScriptedState(turn_left=turn_left, turn_steps=jnp.maximum(turn_steps - 1, 0))
   return action.astype(jnp.int32), new
+
+
+def make_policy(camera: CameraConfig = CameraConfig(),
+                config: ScriptedConfig = ScriptedConfig()):
+  """The scripted explorer as a rollout policy: (state, observation, key) -> (action, state)."""
+  def policy(state: ScriptedState, observation, key: jax.Array):
+    return act(state, observation.sensors["depth"], key, camera, config)
+  return policy
+
+
+def uniform_random(state, observation, key: jax.Array):
+  """A uniformly random action of {forward, left, right}; the state passes through."""
+  return jax.random.randint(key, (), 0, 3, jnp.int32), state

@@ -22,6 +22,7 @@ import numpy as np
 from flax import struct
 from mujoco import mjx
 
+from jaxplore import geometry
 from jaxplore.scenes import types
 from jaxplore.sim import ground_truth, mjcf
 from jaxplore.sim.camera import CameraConfig
@@ -119,16 +120,25 @@ class EnvConfig:
 
 @struct.dataclass
 class State:
-  """One robot's env state (add a leading [B] axis under vmap).
+  """One robot's env state (add a leading [B] axis under vmap), Brax-shaped.
 
   Attributes:
     scene: the apartment (static during an episode).
     data: mjx.Data of the robot (qpos = x, y, yaw).
-    pose: [3] float32 true pose (x m, y m, yaw rad in (-pi, pi]) — for supervision/metrics.
+    pose: [3] float32 true pose (x m, y m, yaw rad in [-pi, pi)) — for supervision/metrics.
     odometry: [3] float32 noisy pose-sensor reading w'_t (the pose estimator's input).
     obs: dict(rgb [H,W,3] uint8, depth [H,W] float32 m, category/instance [H,W] int32).
     explored: [G, G] bool ground-truth explored map: cells seen by the true depth so far.
     visible_fraction: [NI] float32 pixel-area fraction of each instance in the current frame.
+    reward: [] float32 the env's own reward of the last step: the ground-truth area newly
+      seen (m², the coverage reward); 0 on an episode's first frame. Agents with another
+      reward compute it from their own state (`jaxplore.rewards`).
+    done: [] bool the last step ended the episode (terminated or truncated). The bare env
+      never ends one; `wrappers.EpisodeLimit` does.
+    truncation: [] bool the episode was ended by the time limit, not by a terminal state
+      (bootstrap the value there; exploration has no terminal states).
+    metrics: dict of [] float32 per-step scalars ('area_seen_m2').
+    info: dict of wrapper bookkeeping ('episodes' [] int32 under `EpisodeLimit`).
     step: [] int32 steps since reset. collided: [] bool this step hit something.
     collisions: [] int32 count. path_length: [] float32 metres travelled.
     invalid_action: [] bool the last action was out of range (executed as a no-op).
@@ -147,26 +157,11 @@ class State:
   path_length: jax.Array
   invalid_action: jax.Array
   key: jax.Array
-
-
-def wrap_angle(a):
-  return (a + jnp.pi) % (2 * jnp.pi) - jnp.pi
-
-
-def compose(pose, delta):
-  """pose (+) delta: delta (dx forward, dy left, dyaw) in pose's frame. [..., 3] arrays."""
-  c, s = jnp.cos(pose[..., 2]), jnp.sin(pose[..., 2])
-  return jnp.stack([pose[..., 0] + c * delta[..., 0] - s * delta[..., 1],
-                    pose[..., 1] + s * delta[..., 0] + c * delta[..., 1],
-                    wrap_angle(pose[..., 2] + delta[..., 2])], -1)
-
-
-def relative(pose_from, pose_to):
-  """The delta d with compose(pose_from, d) == pose_to. [..., 3] arrays."""
-  c, s = jnp.cos(pose_from[..., 2]), jnp.sin(pose_from[..., 2])
-  dx, dy = pose_to[..., 0] - pose_from[..., 0], pose_to[..., 1] - pose_from[..., 1]
-  return jnp.stack([c * dx + s * dy, -s * dx + c * dy,
-                    wrap_angle(pose_to[..., 2] - pose_from[..., 2])], -1)
+  reward: jax.Array
+  done: jax.Array
+  truncation: jax.Array
+  metrics: dict
+  info: dict
 
 
 def _contacts(data: mjx.Data):
@@ -262,14 +257,14 @@ class LocoBotEnv:
     dt = cfg.timestep
     v_max = cfg.max_speed_factor * cfg.forward_step / cfg.action_seconds
     w_max = cfg.max_speed_factor * math.radians(cfg.turn_step_deg) / cfg.action_seconds
-    target = compose(start_pose, target_delta)
+    target = geometry.compose(start_pose, target_delta)
     speed_limit = jnp.array([1.5 * v_max, 1.5 * v_max, 1.5 * w_max])
 
     def substep(i, carry):
       data, contact = carry
       pose = data.qpos[:3]
       remaining_time = (cfg.substeps - i) * dt
-      to_go = relative(pose, target)
+      to_go = geometry.relative(pose, target)
       v = jnp.clip(to_go[0] / remaining_time, -v_max, v_max)
       w = jnp.clip(to_go[2] / remaining_time, -w_max, w_max)
       data = data.replace(ctrl=jnp.stack([v, 0.0, w]))
@@ -319,12 +314,22 @@ class LocoBotEnv:
                  explored=jnp.zeros((grid, grid), bool),
                  visible_fraction=jnp.zeros(scene.instance_category.shape[0], jnp.float32),
                  step=jnp.int32(0), collided=jnp.bool_(False), collisions=jnp.int32(0),
-                 path_length=zero, invalid_action=jnp.bool_(False), key=key)
+                 path_length=zero, invalid_action=jnp.bool_(False), key=key,
+                 reward=zero, done=jnp.bool_(False), truncation=jnp.bool_(False),
+                 metrics={"area_seen_m2": zero}, info={})
 
   def observe(self, state: State) -> State:
-    """Renders the current pose and updates the ground-truth explored map and visibility."""
+    """Renders the current pose; updates the ground-truth explored map, visibility, reward.
+
+    The reward is the area the new frame adds to the explored map (m²); a frame at step 0
+    (a new episode's first) rewards nothing: no action led to it.
+    """
     obs, explored, visible = self._observe(state.scene, state.pose, state.explored)
-    return state.replace(obs=obs, explored=explored, visible_fraction=visible)
+    area = ground_truth.area_seen(explored, state.scene.occupancy)
+    gain = area - state.metrics["area_seen_m2"]
+    return state.replace(obs=obs, explored=explored, visible_fraction=visible,
+                         reward=jnp.where(state.step > 0, gain, 0.0).astype(jnp.float32),
+                         metrics={**state.metrics, "area_seen_m2": area})
 
   def reset(self, key: jax.Array, scene: types.Scene) -> State:
     """Places the robot at one of the scene's start poses (chosen by `key`) and observes."""
@@ -358,12 +363,12 @@ class LocoBotEnv:
     model = self._model_with_obstacles(state.scene, state.pose[:2])
     data = state.data.replace(qvel=jnp.zeros_like(state.data.qvel))
     data, contact = self._drive(model, data, state.pose, target_delta)
-    pose = jnp.stack([data.qpos[0], data.qpos[1], wrap_angle(data.qpos[2])])
+    pose = jnp.stack([data.qpos[0], data.qpos[1], geometry.wrap_angle(data.qpos[2])])
     data = data.replace(qpos=pose, qvel=jnp.zeros_like(data.qvel))
     # Odometry integrates the true per-step motion plus sensor noise (it drifts).
-    true_delta = relative(state.pose, pose)
+    true_delta = geometry.relative(state.pose, pose)
     sense_sigma = n.scale * jnp.array([n.sensor_xy, n.sensor_xy, math.radians(n.sensor_yaw)])
-    odometry = compose(state.odometry, true_delta + sense_sigma * jax.random.normal(k_sense, (3,)))
+    odometry = geometry.compose(state.odometry, true_delta + sense_sigma * jax.random.normal(k_sense, (3,)))
     # A forward step that covered under half its commanded distance was blocked.
     blocked = (action == FORWARD) & (true_delta[0] < 0.5 * target_delta[0])
     collided = contact | blocked
@@ -371,4 +376,4 @@ class LocoBotEnv:
         data=data, pose=pose, odometry=odometry, step=state.step + 1, collided=collided,
         collisions=state.collisions + collided.astype(jnp.int32),
         path_length=state.path_length + jnp.linalg.norm(true_delta[:2]),
-        invalid_action=~valid, key=key)
+        invalid_action=~valid, key=key, done=jnp.bool_(False), truncation=jnp.bool_(False))

@@ -1,13 +1,17 @@
 """On-the-fly mapper / pose-estimator training data from rollouts of the scripted explorer.
 
 B robots, one per apartment (B different apartments of one split), explore with the
-depth-only scripted policy (`nav.scripted`), with actuation and pose-sensor noise on. One
-call of the jitted rollout runs T steps (`lax.scan`, the env batched by `sim.wrappers`) and
-returns, per step and robot, the sample `mapping.train` expects:
+depth-only scripted policy (`nav.scripted`), with actuation and pose-sensor noise on, through
+the agent rollout (`nav.rollout`; the env auto-resets after `episode_length` steps). One call
+of the jitted rollout runs T steps and returns, per step and robot, the sample
+`mapping.train` expects:
 
   rgb [H, W, 3] uint8, depth [H, W] float32 m      the observation at t
-  gt_local [L, L, 2], gt_mask [L, L] float32        `registration.crop_gt_local_map` of the
-                                                    true occupancy at the TRUE pose at t
+  gt_local [L, L, 2], gt_mask [L, L] float32        the anticipation target and where it is
+                                                    defined (`registration.anticipation_
+                                                    target`: true occupancy at the TRUE pose
+                                                    inside the FOV wedge + the dilated depth
+                                                    projection)
   prev_local [L, L, 2] float32                      l_{t-1}: the geometric projection of the
                                                     depth at t-1 ("projection"), or the
                                                     mapper's output at t-1 ("mapper")
@@ -16,24 +20,27 @@ returns, per step and robot, the sample `mapping.train` expects:
   true_delta [3] float32                            geometry.relative(pose_{t-1}, pose_t)
   pose_valid [] float32                             0 on an episode's first frame (no t-1)
 
-Episodes continue across calls (the carry holds the env state) and restart by auto-reset
-after `episode_length` steps: the frame an auto-reset returns is a fresh episode's first
-frame, so its deltas are meaningless and pose_valid = 0 there. `flatten_and_shuffle` turns
-the [T, B] samples into one [T*B] training batch, permuted on device.
+l_{t-1} is the agent's own `MapState.prev_local` (its mapping pipeline runs with the mapper,
+or with the projection, and raw odometry). Episodes continue across calls (the carry holds
+the agents' states) and restart by auto-reset: the frame an auto-reset returns is a fresh
+episode's first frame, so its deltas are meaningless and pose_valid = 0 there.
+`flatten_and_shuffle` turns the [T, B] samples into one [T*B] training batch, permuted on
+device.
 """
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Callable, Literal
+import functools
+from typing import Any, Literal
 
 import jax
 import jax.numpy as jnp
-from flax import struct
 
 from jaxplore import geometry
-from jaxplore.mapping.projection import LocalMapConfig, project_depth
-from jaxplore.mapping.registration import crop_gt_local_map
-from jaxplore.nav import scripted
+from jaxplore.mapping.navigator_maps import MapFn, NavMapConfig
+from jaxplore.mapping.projection import LocalMapConfig
+from jaxplore.mapping.registration import anticipation_target
+from jaxplore.nav import rollout, scripted
 from jaxplore.scenes import generate
 from jaxplore.sim import wrappers
 from jaxplore.sim.env import EnvConfig, LocoBotEnv
@@ -64,29 +71,17 @@ class DataConfig:
                        "first_scene")
 
 
-@struct.dataclass
-class Carry:
-  """Rollout state kept between calls (leading [B] on every field)."""
-  env: wrappers.EpisodeState
-  policy: scripted.ScriptedState
-  prev_local: jax.Array      # [B, L, L, 2] float32 l_t of the current frame
-  prev_odometry: jax.Array   # [B, 3] float32
-  prev_pose: jax.Array       # [B, 3] float32 true pose
-
-
-MapFn = Callable[[Any, jax.Array, jax.Array], jax.Array]
-
-
 class MapperData:
   """Batched scripted-explorer rollouts on B apartments -> mapper training samples.
 
       data = MapperData(DataConfig(num_envs=4), local_cfg)
-      carry = data.reset(key)
+      carry = data.reset(key)                                     # [B] AgentStates
       carry, samples = data.rollout(carry, key, mapper_params)   # samples [T, B, ...]
       batch = flatten_and_shuffle(samples, key)                   # [T*B, ...]
 
-  `map_fn(params, rgb, depth) -> probs` (`mapping.train.make_apply`) is needed only with
-  prev_local = "mapper"; with "projection" the data do not depend on the model.
+  `map_fn(params, rgb, depth) -> probs` (`mapping.train.make_apply`, one frame) is needed
+  only with prev_local = "mapper"; with "projection" the data do not depend on the model.
+  The carry is a pytree (checkpoint it to resume the same episodes).
   """
 
   def __init__(self, cfg: DataConfig, local: LocalMapConfig,
@@ -94,61 +89,48 @@ class MapperData:
     if cfg.prev_local == "mapper" and map_fn is None:
       raise ValueError("DataConfig.prev_local='mapper' needs map_fn (mapping.train.make_apply)")
     self.cfg, self.local, self.env_config = cfg, local, env_config
-    self.env = wrappers.AutoReset(wrappers.EpisodeLimit(
-        wrappers.Batched(LocoBotEnv(env_config)), cfg.episode_length))
+    env = wrappers.AutoReset(wrappers.EpisodeLimit(LocoBotEnv(env_config), cfg.episode_length))
+    mapping = rollout.Mapping(NavMapConfig(camera=env_config.camera, local=local),
+                              map_fn=map_fn if cfg.prev_local == "mapper" else None)
+    self.agent = rollout.Agent(env=env, policy=scripted.make_policy(env_config.camera),
+                               policy_init=scripted.init, mapping=mapping)
     indices = range(cfg.first_scene, cfg.first_scene + cfg.num_envs)
     self.scenes = jax.tree.map(jnp.asarray, generate.generate_batch(cfg.family, cfg.split,
                                                                     indices))
-    self._map_fn = map_fn
     self.reset = jax.jit(self._reset)
     self.rollout = jax.jit(self._rollout, donate_argnums=0)
 
-  def _local(self, params, rgb, depth):
-    """l_t for a batch [B, ...] of frames."""
-    if self.cfg.prev_local == "mapper":
-      return self._map_fn(params, rgb, depth)
-    cam = self.env_config.camera
-    return jax.vmap(project_depth, in_axes=(0, None, None))(depth, cam, self.local)
+  def _params(self, mapper_params):
+    return None if self.cfg.prev_local == "projection" else {"mapper": mapper_params}
 
-  def _reset(self, key: jax.Array, params: Any = None) -> Carry:
+  def _reset(self, key: jax.Array, mapper_params: Any = None) -> rollout.AgentState:
     b = self.cfg.num_envs
-    s = self.env.reset(jax.random.split(key, b), self.scenes)
-    e = s.env_state
-    policy = jax.vmap(lambda _: scripted.init())(jnp.arange(b))
-    return Carry(env=s, policy=policy, prev_local=self._local(params, e.obs["rgb"],
-                                                               e.obs["depth"]),
-                 prev_odometry=e.odometry, prev_pose=e.pose)
+    k_env, k_agent = jax.random.split(key)
+    reset = rollout.batched(functools.partial(rollout.reset, self.agent), shared=(3,))
+    return reset(jax.random.split(k_env, b), jax.random.split(k_agent, b), self.scenes,
+                 self._params(mapper_params))
 
-  def _rollout(self, carry: Carry, key: jax.Array, params: Any = None
-               ) -> tuple[Carry, dict[str, jax.Array]]:
-    """T steps of B robots. Returns (carry, samples with leading [T, B])."""
+  def _sample(self, prev: rollout.AgentState, new: rollout.AgentState) -> dict:
+    """The training sample of one robot's step (module docstring)."""
+    e = new.env
     camera = self.env_config.camera
-    b = self.cfg.num_envs
-    act = jax.vmap(lambda ps, d, k: scripted.act(ps, d, k, camera))
+    gt_local, gt_mask = anticipation_target(e.scene.occupancy, e.pose, e.obs["depth"],
+                                            camera, self.local)
+    return dict(rgb=e.obs["rgb"], depth=e.obs["depth"], gt_local=gt_local, gt_mask=gt_mask,
+                prev_local=prev.maps.prev_local,
+                sensor_delta=geometry.relative(prev.env.odometry, e.odometry),
+                true_delta=geometry.relative(prev.env.pose, e.pose),
+                pose_valid=(~e.done).astype(jnp.float32))
 
-    def body(c: Carry, k):
-      e = c.env.env_state
-      action, policy = act(c.policy, e.obs["depth"], jax.random.split(k, b))
-      s = self.env.step(c.env, action)
-      e = s.env_state
-      rgb, depth = e.obs["rgb"], e.obs["depth"]
-      gt_local, gt_mask = jax.vmap(crop_gt_local_map, in_axes=(0, 0, None))(
-          e.scene.occupancy, e.pose, self.local)
-      # An auto-reset frame starts a new episode: the policy restarts and no delta exists.
-      fresh = jax.vmap(lambda _: scripted.init())(jnp.arange(b))
-      policy = jax.tree.map(
-          lambda new, old: jnp.where(s.done.reshape((b,) + (1,) * (old.ndim - 1)), new, old),
-          fresh, policy)
-      sample = dict(rgb=rgb, depth=depth, gt_local=gt_local, gt_mask=gt_mask,
-                    prev_local=c.prev_local,
-                    sensor_delta=geometry.relative(c.prev_odometry, e.odometry),
-                    true_delta=geometry.relative(c.prev_pose, e.pose),
-                    pose_valid=(~s.done).astype(jnp.float32))
-      local = self._local(params, rgb, depth)
-      return Carry(env=s, policy=policy, prev_local=local, prev_odometry=e.odometry,
-                   prev_pose=e.pose), sample
-
-    return jax.lax.scan(body, carry, jax.random.split(key, self.cfg.rollout_steps))
+  def _rollout(self, carry: rollout.AgentState, key: jax.Array, mapper_params: Any = None
+               ) -> tuple[rollout.AgentState, dict[str, jax.Array]]:
+    """T steps of B robots; `key` seeds this call's policy randomness. -> samples [T, B]."""
+    carry = carry.replace(key=jax.random.split(key, self.cfg.num_envs))
+    run = rollout.batched(functools.partial(rollout.rollout, self.agent,
+                                            steps=self.cfg.rollout_steps,
+                                            record=self._sample), shared=(1,))
+    carry, samples = run(carry, self._params(mapper_params))
+    return carry, jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), samples)
 
 
 def flatten_and_shuffle(samples: dict[str, jax.Array], key: jax.Array | None

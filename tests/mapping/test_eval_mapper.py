@@ -1,34 +1,20 @@
-"""Smoke run of scripts/eval_mapper.py: the geometric pipelines on one short episode.
+"""`jaxplore evaluate mapper`: the geometric pipelines on one short episode.
 
 One 6-step episode in two chunks of 3 (the chunk loop runs twice), projection and scan
-matching (no checkpoint): about 55 s on 2 CPU cores, nearly all of it compiling the two
-pipelines.
+matching (no checkpoint): most of the time is compiling the two pipelines.
 """
 import csv
-import importlib.util
-import os
 
-import pytest
+from jaxplore import cli
 
-pytest.importorskip("jaxplore.scenes.generate")
-
-SCRIPT = os.path.join(os.path.dirname(__file__), os.pardir, os.pardir, "scripts",
-                      "eval_mapper.py")
 POSE_KEYS = ("final_m", "final_deg", "mean_m", "mean_deg")
 
 
-def _load_script():
-  spec = importlib.util.spec_from_file_location("eval_mapper", SCRIPT)
-  module = importlib.util.module_from_spec(spec)
-  spec.loader.exec_module(module)
-  return module
-
-
-def test_eval_mapper_geometric_rows(tmp_path):
+def test_evaluate_mapper_geometric_rows(tmp_path, capsys):
   path = str(tmp_path / "mapper_eval.csv")
-  rows = _load_script().main(["--checkpoint", "none", "--family", "small", "--episodes", "1",
-                              "--steps", "6", "--chunk", "3", "--csv", path])
-  assert [r["pipeline"] for r in rows] == ["projection", "scan-match/global"]
+  assert cli.main(["evaluate", "mapper", "--checkpoint", "none", "--family", "small",
+                   "--episodes", "1", "--steps", "6", "--chunk", "3", "--csv", path]) == 0
+  assert "projection |" in capsys.readouterr().out
   with open(path, newline="") as f:
     reader = csv.DictReader(f)
     header, saved = reader.fieldnames, list(reader)
@@ -45,3 +31,8 @@ def test_eval_mapper_geometric_rows(tmp_path):
     assert float(proj[f"pose_{k}"]) == float(proj[f"odometry_{k}"]), k
   # Both rows see the same episode, hence the same odometry.
   assert all(saved[1][f"odometry_{k}"] == proj[f"odometry_{k}"] for k in POSE_KEYS)
+
+
+def test_evaluate_mapper_refuses_too_many_episodes(capsys):
+  assert cli.main(["evaluate", "mapper", "--checkpoint", "none", "--episodes", "100000"]) == 2
+  assert "val has" in capsys.readouterr().err

@@ -149,18 +149,42 @@ def test_bad_camera_and_noise_settings():
 
 
 def test_episode_limit_and_auto_reset():
-  env = AutoReset(EpisodeLimit(Batched(LocoBotEnv(QUIET)), episode_length=3))
+  env = Batched(AutoReset(EpisodeLimit(LocoBotEnv(QUIET), episode_length=3)))
   scenes = jax.tree.map(lambda x: np.stack([x, x]), toy_scene())
   s = env.reset(jax.random.split(jax.random.PRNGKey(0), 2), scenes)
+  assert not bool(s.done.any()) and int(s.info["episodes"][0]) == 0
   step = jax.jit(env.step)
   for t in range(3):
     s = step(s, jnp.zeros(2, jnp.int32))
-  assert bool(s.done.all()) and int(s.episode[0]) == 1
-  assert int(s.env_state.step[0]) == 0 and int(s.env_state.path_length[0]) == 0
-  # The fresh episode was observed: its explored map holds only the first frame's cells.
-  assert 0 < int(s.env_state.explored[0].sum())
+    assert bool(s.done.all()) == (t == 2) and bool(s.truncation.all()) == (t == 2)
+  assert int(s.info["episodes"][0]) == 1
+  assert int(s.step[0]) == 0 and int(s.path_length[0]) == 0
+  # The fresh episode was observed: its explored map holds only the first frame's cells,
+  # and the step that ended the old episode rewards nothing (its last frame is never seen).
+  assert 0 < int(s.explored[0].sum())
+  assert float(s.reward[0]) == 0.0
+  np.testing.assert_allclose(
+      np.asarray(s.metrics["area_seen_m2"]),
+      np.asarray(jax.vmap(ground_truth.area_seen)(s.explored, s.scene.occupancy)))
   s = step(s, jnp.zeros(2, jnp.int32))
-  assert not bool(s.done.any()) and int(s.env_state.step[0]) == 1
+  assert not bool(s.done.any()) and int(s.step[0]) == 1
+
+
+def test_reward_is_the_area_each_frame_adds():
+  env = LocoBotEnv(QUIET)
+  scene = toy_scene()
+  s = jax.jit(env.reset)(jax.random.PRNGKey(0), scene)
+  assert float(s.reward) == 0.0   # no action led to the first frame
+  step = jax.jit(env.step)
+  total = float(s.metrics["area_seen_m2"])
+  for action in (1, 1, 0):
+    before = float(ground_truth.area_seen(s.explored, scene.occupancy))
+    s = step(s, action)
+    after = float(ground_truth.area_seen(s.explored, scene.occupancy))
+    assert float(s.reward) == pytest.approx(after - before, abs=1e-6)
+    total += float(s.reward)
+  assert total == pytest.approx(float(s.metrics["area_seen_m2"]), abs=1e-5)
+  assert not bool(s.done) and not bool(s.truncation)   # the bare env never ends episodes
 
 
 def test_ground_truth_map_matches_geometry():
