@@ -13,8 +13,8 @@ the fallback rule); the seed fixes them.
 JAX: `jax.jit(jax.vmap(jax.vmap(planner.plan)))`, compile timed apart (lower + compile),
 `--warmup` warm-up calls (1), then `--repeats` timed calls, each ending in `block_until_ready`. Each row
 also gives the relaxation steps the batch ran (the while loop runs until its slowest plan
-is done) and XLA's count of bytes accessed by one relaxation unit (`unroll` wavefront steps,
-or one sweep) at this crop: the memory traffic that bounds a GPU.
+is done) and XLA's count of bytes accessed per cell by one wavefront step (or one sweep) at
+this crop: what bounds a GPU is memory traffic.
 
 Peers, on the same problems in the same call (`--peers`): scikit-fmm (`skfmm.distance` on
 the masked traversable crop from the goal, the Active Neural SLAM planner) and pyastar2d
@@ -26,7 +26,7 @@ search are not counted.
 
 Rows (CSV via `common.finish`): impl, family, batch, crop, plans_per_s, ms_per_batch,
 compile_s, steps_max (relaxation steps of the slowest plan in the batch), steps_mean,
-unit_bytes, goal_reachable_share (JAX: plans whose requested goal was used as it is; the
+step_bytes_per_cell, goal_reachable_share (JAX: plans whose requested goal was used as it is; the
 rest fell back by rule), solved_share (peers: problems with a path), device, host_load (the
 1-minute load average when measured: a shared CPU machine's numbers are only as good as its
 idle cores), speedup_vs_<peer> (JAX rows: plans/s over the peer's at the largest batch).
@@ -85,15 +85,21 @@ def _planner(cfg: P.PlannerConfig):
   return jax.jit(jax.vmap(inner))
 
 
-def unit_bytes(cfg: P.PlannerConfig) -> float | None:
-  """XLA's bytes accessed by one relaxation unit on a crop x crop field (CPU count)."""
-  d = jax.ShapeDtypeStruct((cfg.crop, cfg.crop), jnp.float32)
+def step_bytes(cfg: P.PlannerConfig) -> float | None:
+  """XLA's bytes accessed per cell by one wavefront step (or one sweep) on a crop x crop
+  field (the CPU client's count of the compiled program; each stencil read counted)."""
+  n = cfg.crop
+  d = jax.ShapeDtypeStruct((n, n), jnp.float32)
+  free = jax.ShapeDtypeStruct((n, n), jnp.bool_)
+  step = P._sweep if cfg.method == "sweep" else P._wavefront_step
   try:
-    ca = jax.jit(lambda x: P._relax(x, cfg)[0]).lower(d).compile().cost_analysis()
-  except Exception:
+    ca = jax.jit(lambda x, f: step(x, f, cfg.connectivity)).lower(d, free).compile(
+        ).cost_analysis()
+  except Exception:  # a backend without cost analysis: null, never guessed
     return None
   ca = ca[0] if isinstance(ca, (list, tuple)) and ca else ca
-  return float(ca.get("bytes accessed")) if ca and ca.get("bytes accessed") else None
+  b = ca.get("bytes accessed") if ca else None
+  return float(b) / (n * n) if b else None
 
 
 def measure_jax(cfg: P.PlannerConfig, problems, repeats: int, warmup: int = 1
@@ -117,7 +123,7 @@ def measure_jax(cfg: P.PlannerConfig, problems, repeats: int, warmup: int = 1
   row = dict(impl=f"jax {cfg.method} (unroll {cfg.unroll})" if cfg.method == "wavefront"
              else f"jax {cfg.method}", batch=b, crop=cfg.crop, plans_per_s=b / run_s,
              ms_per_batch=1e3 * run_s, compile_s=compile_s, steps_max=int(steps.max()),
-             steps_mean=float(steps.mean()), unit_bytes=unit_bytes(cfg),
+             steps_mean=float(steps.mean()), step_bytes_per_cell=step_bytes(cfg),
              goal_reachable_share=float(np.mean(np.asarray(out.reachable))),
              device=jax.devices()[0].device_kind)
   return row, jax.tree.map(np.asarray, out)
@@ -213,7 +219,7 @@ def measure_peer(name: str, free, agent, goal, cfg: P.PlannerConfig, workers: in
     run_s = time.perf_counter() - t
   return dict(impl=f"{name} x{workers} processes", batch=b, crop=cfg.crop, plans_per_s=b / run_s,
               ms_per_batch=1e3 * run_s, compile_s=0.0, steps_max=None, steps_mean=None,
-              unit_bytes=None, solved_share=float(np.mean([r is not None for r in results])),
+              step_bytes_per_cell=None, solved_share=float(np.mean([r is not None for r in results])),
               device=f"cpu x{workers}")
 
 

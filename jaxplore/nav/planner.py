@@ -53,16 +53,16 @@ of standing still. The path is then the goal's chain of predecessors, read backw
 is found by pointer doubling (`_path`), ~11 full-array gathers, not a walk of its length.
 
 Why the wavefront is the default. On a GPU both methods are bound by memory traffic at
-B = 1024. A wavefront step is one fused kernel (XLA: 3 fusions, on CPU) that reads the
-float32 field (blocked cells are -1, so no mask is read) and writes it: 8 bytes of traffic
-per cell, the 9 reads of its stencil coming from cache. A sweep is 8 associative scans of
-~2 log2(crop) strided passes over (weight, value) pairs plus the skews that turn diagonals
-into columns: 1,080 fusions at crop 256, and XLA's count of bytes accessed is 49x a
-wavefront step's (2,377 vs 48 bytes per cell, both counted the same way). On the 8-64
-apartment plans of `jaxplore bench planner` the sweeps needed were 9-35 against 56-768
-wavefront steps, so a sweep would have to cost < 20 wavefront steps to win; it costs ~49
-(more, counting the wavefront's cached stencil reads as the one read they are), and it
-cannot stop at the goal's certificate. The CPU agrees (same time at batch 64, bench rows).
+B = 1024. A wavefront step is one elementwise stencil (3 fusions in XLA's CPU program) that
+reads the float32 field and the loop-invariant free mask and writes the field: ~9 bytes of
+traffic per cell, the 9 reads of its stencil coming from cache. A sweep is 8 associative
+scans of ~2 log2(crop) strided passes over (weight, value) pairs plus the skews that turn
+diagonals into columns: 245 fusions at crop 256, and XLA's count of bytes accessed is 40x a
+wavefront step's (2,177 vs 55 bytes per cell, both counted the same way, each stencil read
+counted). On the 64 apartment plans of `jaxplore bench planner` (crop 256) the batch needed
+14 sweeps against 328 wavefront steps, so a sweep would have to cost < 23 wavefront steps
+to win; it costs ~40 (more, counting the wavefront's cached stencil reads as the one read
+they are), and it cannot stop at the goal's certificate. The CPU agrees (bench rows).
 
 Cost per plan (wavefront): iterations x crop^2 cell updates, iterations ~ d(agent, goal) /
 cell_size rounded up to `unroll` (a 5 m path: ~100 steps; crop 256: 65,536 cells, 8 bytes
@@ -135,7 +135,8 @@ class PlannerConfig:
   max_iterations: int = 1024         # wavefront steps (method sweep: sweeps) per field
   unroll: int = 8                    # wavefront steps between two stopping checks
   local_goal_distance: float = 1.25  # m along the path (paper 1.25; authors' code 0.5)
-  path_cells: int = 32               # path cells returned (>= local goal steps + 1)
+  path_cells: int = 160              # path cells returned (>= local goal steps + 1; 160
+                                     # lets `advance` serve 25 steps of 0.25 m)
   local_window: int = 64             # side of the local-goal field's window, cells
   # Collision stamp, robot frame: forward in [near, far], lateral in [-half_width, half_width].
   collision_near: float = 0.10
@@ -207,6 +208,7 @@ class Plan:
       goal (converged over the window; inf outside it, blocked or cut off) for the local
       policy's reward d(t-1) - d(t) (`geodesic_distance_to`).
     local_origin: [2] int32 global cell of local_field[0, 0].
+    free: [crop, crop] bool, the traversable cells the plan used (for `advance`).
   """
   local_goal: jax.Array
   local_goal_cell: jax.Array
@@ -222,6 +224,7 @@ class Plan:
   origin: jax.Array
   local_field: jax.Array
   local_origin: jax.Array
+  free: jax.Array
 
 
 # ------------------------------------------------------------------------------------------
@@ -232,9 +235,10 @@ def agent_cell(pose: jax.Array, map_size: int, cell_size: float = 0.05) -> jax.A
   """(row, col) int32 [2] of the cell holding a map-frame pose (x m, y m, ...), clipped into
   the map; a non-finite pose reads as the map centre."""
   xy = jnp.nan_to_num(jnp.asarray(pose, jnp.float32)[:2], nan=0.0, posinf=0.0, neginf=0.0)
+  q = jnp.clip(xy / cell_size, -map_size, map_size)   # far-off poses must not overflow int32
   c = map_size // 2
-  col = jnp.floor(xy[0] / cell_size + 0.5).astype(jnp.int32) + c
-  row = jnp.floor(xy[1] / cell_size + 0.5).astype(jnp.int32) + c
+  col = jnp.floor(q[0] + 0.5).astype(jnp.int32) + c
+  row = jnp.floor(q[1] + 0.5).astype(jnp.int32) + c
   return jnp.clip(jnp.stack([row, col]), 0, map_size - 1)
 
 
@@ -425,23 +429,29 @@ def _reached(x):
   return jnp.where(x < 0, INF, x)
 
 
-def _wavefront_step(d: jax.Array, connectivity: int) -> jax.Array:
-  """One min-plus relaxation of every cell from its neighbours (one fused kernel)."""
+def _wavefront_step(d: jax.Array, free: jax.Array, connectivity: int) -> jax.Array:
+  """One min-plus relaxation of every cell from its neighbours (one elementwise stencil).
+
+  d: [H, W] float32 cells, inf where blocked or unreached; free: [H, W] bool, the loop
+  invariant. The step reads d only through its values (blocked cells are inf, so their
+  candidates are inf), never through a mask derived from d.
+  """
   rows, cols = d.shape
-  p = jnp.pad(d, 1, constant_values=BLOCKED)
+  p = jnp.pad(d, 1, constant_values=INF)
 
   def tap(di, dj):
     return p[1 + di:1 + di + rows, 1 + dj:1 + dj + cols]
 
-  cand = _reached(tap(*_STRAIGHT[0]))
+  cand = tap(*_STRAIGHT[0])
   for di, dj in _STRAIGHT[1:]:
-    cand = jnp.minimum(cand, _reached(tap(di, dj)))
+    cand = jnp.minimum(cand, tap(di, dj))
   cand = cand + 1.0
   if connectivity == 8:
+    pf = jnp.pad(free, 1)
     for di, dj in _DIAGONAL:
-      ok = (tap(di, 0) >= 0) & (tap(0, dj) >= 0)
-      cand = jnp.minimum(cand, jnp.where(ok, _reached(tap(di, dj)), INF) + SQRT2)
-  return jnp.where(d < 0, d, jnp.minimum(d, cand))
+      ok = pf[1 + di:1 + di + rows, 1:1 + cols] & pf[1:1 + rows, 1 + dj:1 + dj + cols]
+      cand = jnp.minimum(cand, jnp.where(ok, tap(di, dj), INF) + SQRT2)
+  return jnp.where(free, jnp.minimum(d, cand), INF)
 
 
 def _skew(x: jax.Array, fill) -> jax.Array:
@@ -469,11 +479,11 @@ def _line_sweep(value: jax.Array, weight: jax.Array, axis: int, reverse: bool) -
   return x
 
 
-def _sweep(d: jax.Array, connectivity: int) -> jax.Array:
-  """One iteration of method 'sweep': rows, columns and both diagonals, both ways."""
+def _sweep(d: jax.Array, free: jax.Array, connectivity: int) -> jax.Array:
+  """One iteration of method 'sweep': rows, columns and both diagonals, both ways (d and
+  free as in `_wavefront_step`)."""
   n = d.shape[0]
-  free = d >= 0
-  v = _reached(d)
+  v = d
   pf = jnp.pad(free, 1)
 
   def fr(di, dj):
@@ -503,15 +513,18 @@ def _sweep(d: jax.Array, connectivity: int) -> jax.Array:
       y = _line_sweep(y, _skew(w_bwd, INF), 0, True)
       vv = _unskew(y)
       v = vv[:, ::-1] if flip else vv
-  return jnp.where(free, v, BLOCKED)
+  return jnp.where(free, v, INF)
 
 
-def _relax(d: jax.Array, cfg: PlannerConfig) -> tuple[jax.Array, int]:
-  """One unit of work between stopping checks, and the steps it counts."""
+def _relax(d: jax.Array, free: jax.Array, cfg: PlannerConfig) -> tuple[jax.Array, int]:
+  """One unit of work between stopping checks (d: inf-blocked cells), and its step count."""
   if cfg.method == "sweep":
-    return _sweep(d, cfg.connectivity), 1
-  for _ in range(cfg.unroll):
-    d = _wavefront_step(d, cfg.connectivity)
+    return _sweep(d, free, cfg.connectivity), 1
+  # An inner loop, not Python unrolling: unrolled, XLA fuses each step into the next and
+  # recomputes the previous steps' centre values there (CPU count: 85 instead of 22
+  # flops per cell and step at 8 steps); a loop carry is materialised once per step.
+  d = jax.lax.fori_loop(0, cfg.unroll, lambda _, x: _wavefront_step(x, free, cfg.connectivity),
+                        d)
   return d, cfg.unroll
 
 
@@ -531,24 +544,31 @@ def relax_until(d0: jax.Array, cfg: PlannerConfig, stop=None
 
   Args:
     d0: [H, W] float32 field in cells (`init_field`: 0 at sources, inf free, BLOCKED).
-    stop: optional (field [H, W] in cells, steps so far [] int32) -> [] bool, checked every
-      unit of work (`unroll` wavefront steps or one sweep), e.g. a certificate.
+    stop: optional (field [H, W] in cells, inf where blocked or unreached; steps so far
+      [] int32) -> [] bool, checked every unit of work (`unroll` wavefront steps or one
+      sweep), e.g. a certificate.
 
   Returns:
     (field in cells [H, W], steps [] int32, stopped [] bool: converged or stop held).
   """
+  # Inside the loop blocked cells are inf and the free mask is a separate loop invariant
+  # (`_wavefront_step`); `stop` sees that encoding (no negative values).
+  free = d0 >= 0
+
   def cond(s):
     return ~s[2] & (s[1] < cfg.max_iterations)
 
   def body(s):
     d, k, _ = s
-    new, u = _relax(d, cfg)
+    new, u = _relax(d, free, cfg)
     done = ~jnp.any(new != d)
     if stop is not None:
       done = done | stop(new, k + u)
     return new, k + u, done
 
-  return jax.lax.while_loop(cond, body, (d0, jnp.int32(0), jnp.bool_(False)))
+  d, k, done = jax.lax.while_loop(cond, body,
+                                  (_reached(d0), jnp.int32(0), jnp.bool_(False)))
+  return jnp.where(free, d, BLOCKED), k, done
 
 
 def distance_field(free: jax.Array, source: jax.Array, cfg: PlannerConfig = PlannerConfig(),
@@ -786,16 +806,8 @@ def plan(global_map: jax.Array, collision_map: jax.Array, pose: jax.Array, goal:
   a, g = agent - origin, goal_in - origin
   d, used, reachable, converged, iterations = _solve(free, a, g, cfg)
   cells, valid = _path(d, a, used, cfg)
-  moves = jnp.where(valid[1:, None] & valid[:-1, None], cells[1:] - cells[:-1], 0)
-  along = jnp.concatenate([jnp.zeros((1,), jnp.float32),
-                           jnp.cumsum(jnp.sqrt(jnp.sum(moves * moves, -1).astype(jnp.float32)))])
-  within = valid & (along <= cfg.local_goal_distance / cfg.cell_size + 1e-4)
-  lg = cells[jnp.max(jnp.where(within, jnp.arange(cfg.path_cells), 0))]
-  # The local-goal field: distances to the local goal over a local_window^2 window.
-  w = cfg.local_window
-  lstart = jnp.clip(lg - w // 2, 0, cfg.crop - w)
-  lfree = jax.lax.dynamic_slice(free, (lstart[0], lstart[1]), (w, w))
-  ld, _, _ = relax_until(init_field(lfree, lg - lstart), cfg)
+  lg = cells[_local_goal_index(cells, valid, 0, cfg)]
+  local_field, local_origin = _local_field(free, lg, cfg)
   return Plan(local_goal=cell_to_xy(lg + origin, m, cfg.cell_size),
               local_goal_cell=lg + origin,
               path=jnp.where(valid[:, None], cells + origin, -1),
@@ -803,7 +815,62 @@ def plan(global_map: jax.Array, collision_map: jax.Array, pose: jax.Array, goal:
               distance=d[used[0], used[1]] * cfg.cell_size, reachable=reachable,
               goal=used + origin, clamped=clamped, converged=converged,
               iterations=iterations, field=to_metres(d, cfg), origin=origin,
-              local_field=to_metres(ld, cfg), local_origin=lstart + origin)
+              local_field=local_field, local_origin=local_origin + origin, free=free)
+
+
+def _local_goal_index(cells: jax.Array, valid: jax.Array, start: jax.Array,
+                      cfg: PlannerConfig) -> jax.Array:
+  """Index of the last valid path cell within local_goal_distance along the path from
+  cells[start] (start itself if none further is)."""
+  steps = jnp.where(valid[1:, None] & valid[:-1, None], cells[1:] - cells[:-1], 0)
+  along = jnp.concatenate([jnp.zeros((1,), jnp.float32), jnp.cumsum(
+      jnp.sqrt(jnp.sum(steps * steps, -1).astype(jnp.float32)))])
+  i = jnp.arange(cells.shape[0])
+  within = valid & (i >= start) & (
+      along - along[start] <= cfg.local_goal_distance / cfg.cell_size + 1e-4)
+  return jnp.max(jnp.where(within, i, start))
+
+
+def _local_field(free: jax.Array, lg: jax.Array, cfg: PlannerConfig):
+  """Field in metres to crop cell lg over the local_window^2 window around it, and the
+  window's crop-coordinate origin."""
+  w = cfg.local_window
+  start = jnp.clip(lg - w // 2, 0, cfg.crop - w)
+  window = jax.lax.dynamic_slice(free, (start[0], start[1]), (w, w))
+  ld, _, _ = relax_until(init_field(window, lg - start), cfg)
+  return to_metres(ld, cfg), start
+
+
+def advance(stored: Plan, pose: jax.Array, map_size: int,
+            cfg: PlannerConfig = PlannerConfig()) -> Plan:
+  """Moves the local goal along a stored plan's path, for the steps between two `plan`s.
+
+  From the path cell nearest to the agent (Euclidean; ties: the earliest), the local goal
+  becomes the last path cell within local_goal_distance along the path, and its field is
+  recomputed on the stored traversable crop (local_window^2 cells, no crop-size field).
+  The path must reach far enough: with a re-plan every k steps of <= 0.25 m, path_cells >=
+  local_goal_distance / cell + k * 0.25 / cell (160 for k = 25 at 5 cm). Obstacles seen
+  since the plan are not avoided until the next `plan`. For the reward, read the new local
+  field at the previous and the current cell (the goal changed between them).
+
+  Args:
+    stored: a `Plan` from `plan` with the same cfg.
+    pose: [3] float32 map-frame pose now.
+    map_size: M of the global map (static).
+
+  Returns:
+    the Plan with local_goal, local_goal_cell, local_field and local_origin replaced.
+  """
+  agent = agent_cell(pose, map_size, cfg.cell_size)
+  valid = jnp.arange(cfg.path_cells) < stored.path_length
+  rel = stored.path - agent
+  d2 = jnp.where(valid, jnp.sum(rel * rel, -1), jnp.iinfo(jnp.int32).max)
+  cells = stored.path - stored.origin
+  lg = cells[_local_goal_index(cells, valid, jnp.argmin(d2), cfg)]
+  local_field, local_origin = _local_field(stored.free, lg, cfg)
+  return stored.replace(local_goal=cell_to_xy(lg + stored.origin, map_size, cfg.cell_size),
+                        local_goal_cell=lg + stored.origin, local_field=local_field,
+                        local_origin=local_origin + stored.origin)
 
 
 def geodesic_distance_to(field: jax.Array, cell: jax.Array,

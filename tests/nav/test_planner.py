@@ -408,7 +408,7 @@ def test_bench_planner_rows(tmp_path):
   rows = bench.main(a)
   assert [r["impl"].split()[0] for r in rows] == ["jax", "scikit-fmm", "pyastar2d"]
   assert all(r["plans_per_s"] > 0 and r["batch"] == 2 for r in rows)
-  assert rows[0]["steps_max"] >= 1 and rows[0]["unit_bytes"] > 0
+  assert rows[0]["steps_max"] >= 1 and rows[0]["step_bytes_per_cell"] > 0
   assert rows[0]["speedup_vs_scikit_fmm"] > 0 and rows[0]["speedup_vs_pyastar2d"] > 0
   assert rows[1]["solved_share"] == 1.0 and rows[2]["solved_share"] == 1.0
   with open(out) as f:
