@@ -196,6 +196,34 @@ def test_plan_follows_a_shortest_path_and_picks_the_local_goal():
   assert abs(d_agent - ref_l[tuple(agent - lo)]) < 1e-4
 
 
+ADVANCE = jax.jit(P.advance, static_argnums=(2, 3))
+
+
+def test_advance_moves_the_local_goal_along_the_stored_path():
+  m = rooms_map()
+  coll = jnp.zeros((M, M), bool)
+  agent, goal = np.array([20, 12]), np.array([45, 45])
+  out = PLAN1(jnp.asarray(m), coll, _pose(agent), jnp.asarray(goal), CFG)
+  same = ADVANCE(out, _pose(agent), M, CFG)
+  for name in ("local_goal_cell", "local_field", "local_origin", "path", "goal"):
+    np.testing.assert_array_equal(np.asarray(getattr(same, name)), np.asarray(getattr(out, name)))
+  path = np.asarray(out.path)[:int(out.path_length)]
+  later = ADVANCE(out, _pose(path[9] + np.array([0, 1])), M, CFG)   # beside the path
+  nearest = np.argmin(np.sum((path - (path[9] + [0, 1])) ** 2, -1))
+  along = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(path, axis=0).T))]) * CELL
+  t = int(np.max(np.nonzero(along - along[nearest] <= CFG.local_goal_distance + 1e-6)[0]))
+  lg = path[t]
+  np.testing.assert_array_equal(np.asarray(later.local_goal_cell), lg)
+  assert t > 9
+  free = np.asarray(P.traversable(jnp.asarray(m), coll, CFG, jnp.asarray(agent)))
+  lo = np.asarray(later.local_origin)
+  w = CFG.local_window
+  ref = dijkstra(free[lo[0]:lo[0] + w, lo[1]:lo[1] + w], lg - lo)
+  got = np.asarray(later.local_field)
+  np.testing.assert_array_equal(np.isfinite(got), np.isfinite(ref))
+  np.testing.assert_allclose(got[np.isfinite(ref)], ref[np.isfinite(ref)], atol=1e-4)
+
+
 def test_near_goal_is_the_local_goal():
   m = rooms_map()
   agent, goal = np.array([20, 12]), np.array([22, 15])
