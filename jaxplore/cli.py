@@ -74,6 +74,10 @@ def _train_captioner(a):
   _train_job("captioner", a)
 
 
+def _train_navigator(a):
+  _train_job("navigator", a)
+
+
 def _evaluate_mapper(a):
   from jaxplore.bench import common
   from jaxplore.eval import mapper
@@ -177,7 +181,7 @@ def main(argv=None):
                   help="parallel processes (the host half bounds it on a GPU)")
   dv.set_defaults(fn=_data_views)
 
-  t = sub.add_parser("train", help="train a part (mapper: the mapper + pose estimator)")
+  t = sub.add_parser("train", help="train a part (mapper, clip, captioner, navigator)")
   tsub = t.add_subparsers(dest="part", required=True)
   tm = tsub.add_parser(
       "mapper", help="train the mapper and the pose estimator on scripted-explorer rollouts",
@@ -192,7 +196,10 @@ def main(argv=None):
       ("clip", _train_clip, "train our CLIP contrastively on the described views (data "
        "folders are generated if missing; tokenizer saved in the workdir)"),
       ("captioner", _train_captioner, "train the captioner on frozen CLIP features: XE "
-       "(LAMB + Noam), then optional SCST (CIDEr-D)")):
+       "(LAMB + Noam), then optional SCST (CIDEr-D)"),
+      ("navigator", _train_navigator, "train the global and local policies with PPO on "
+       "one of the exploration rewards (configs/navigator/<reward>.py), end to end on "
+       "the device")):
     tc = tsub.add_parser(name, help=what, epilog="Overrides: --config.KEY=VALUE for any key "
                          "of the config file. Rerunning with the same --workdir resumes "
                          "from its latest checkpoint.")
@@ -322,7 +329,7 @@ def main(argv=None):
   a, unknown = p.parse_known_args(argv)
   if unknown:
     if getattr(a, "fn", None) not in (_explore, _train_mapper, _train_clip,
-                                      _train_captioner) or any(
+                                      _train_captioner, _train_navigator) or any(
         not u.startswith("--config.") for u in unknown):
       p.error(f"unrecognized arguments: {' '.join(unknown)}")
     a.overrides = unknown

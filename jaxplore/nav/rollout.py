@@ -9,6 +9,7 @@ iteration and the benches. Per step t, for one agent:
     env_state = env.step(env_state, action)                   render at t (auto-reset)
     maps = map_step(maps, obs_t, odometry_t)    the agent's map: mapper + pose estimator
     oracle = map_step(oracle, obs_t, true pose) the reference map (true depth, true pose)
+    reward_state, rewards = reward.step(...)    an agent-level reward, if the agent has one
     record(previous AgentState, new AgentState) -> the step's outputs
 
 A policy is any function `(policy_state, observation, key) -> (action, policy_state)`
@@ -72,12 +73,33 @@ class AgentState:
       None.
     policy: the policy's state (any pytree).
     key: the agent's PRNG stream (module docstring).
+    reward_state: the agent-level reward's memory (`AgentReward`), or None.
+    rewards: dict of [] float32 reward terms of the last step (`AgentReward.step`), or None.
   """
   env: Any
   maps: MapState | None
   oracle: MapState | None
   policy: Any
   key: jax.Array
+  reward_state: Any = None
+  rewards: Any = None
+
+
+@dataclasses.dataclass(frozen=True)
+class AgentReward:
+  """An agent-level reward: what the env's own reward cannot see (the agent's map, its
+  policy's goals), computed after each step from the states before and after it.
+
+  Attributes:
+    init: (key, first AgentState) -> reward state at an episode's first frame.
+    step: (reward state, AgentState before, AgentState after) -> (reward state, terms
+      dict of [] float32).
+    reset: (reward state, first AgentState of a new episode) -> reward state; a step that
+      ends an episode (done) gives all-zero terms, since no action led to the new frame.
+  """
+  init: Callable[[jax.Array, AgentState], Any]
+  step: Callable[[Any, AgentState, AgentState], tuple[Any, dict]]
+  reset: Callable[[Any, AgentState], Any]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -108,12 +130,14 @@ class Agent:
     policy_init: () -> a fresh policy state (used at reset and at every episode start).
     mapping: the agent's mapping pipeline, or None (no map: `AgentState.maps` is None).
     oracle: also build the reference map (needs `mapping` for its geometry).
+    reward: an `AgentReward`, or None (`AgentState.rewards` is None).
   """
   env: Any
   policy: Policy
   policy_init: Callable[[], Any]
   mapping: Mapping | None = None
   oracle: bool = False
+  reward: AgentReward | None = None
 
   @property
   def resets(self) -> bool:
@@ -175,8 +199,14 @@ def reset(agent: Agent, env_key: jax.Array, key: jax.Array, scene, params: Any =
     maps = _first_map(agent.mapping, env_state, env_state.odometry, params)
   if agent.oracle:
     oracle = _first_map(agent.mapping.oracle(), env_state, env_state.pose, None)
-  return AgentState(env=env_state, maps=maps, oracle=oracle, policy=agent.policy_init(),
-                    key=key)
+  state = AgentState(env=env_state, maps=maps, oracle=oracle, policy=agent.policy_init(),
+                     key=key)
+  if agent.reward is not None:
+    reward_state = agent.reward.init(jax.random.fold_in(env_key, 1), state)
+    terms = jax.eval_shape(lambda s: agent.reward.step(reward_state, s, s)[1], state)
+    state = state.replace(reward_state=reward_state,
+                          rewards=jax.tree.map(lambda x: jnp.zeros(x.shape, x.dtype), terms))
+  return state
 
 
 def step(agent: Agent, state: AgentState, params: Any, key: jax.Array) -> AgentState:
@@ -193,8 +223,16 @@ def step(agent: Agent, state: AgentState, params: Any, key: jax.Array) -> AgentS
     maps = _map_step(agent.mapping, maps, env_state, env_state.odometry, params, done)
   if agent.oracle:
     oracle = _map_step(agent.mapping.oracle(), oracle, env_state, env_state.pose, None, done)
-  return AgentState(env=env_state, maps=maps, oracle=oracle, policy=policy_state,
-                    key=state.key)
+  new = AgentState(env=env_state, maps=maps, oracle=oracle, policy=policy_state,
+                   key=state.key, reward_state=state.reward_state, rewards=state.rewards)
+  if agent.reward is not None:
+    reward_state, terms = agent.reward.step(state.reward_state, state, new)
+    if done is not None:
+      fresh = agent.reward.reset(reward_state, new)
+      reward_state = jax.tree.map(lambda a, b: jnp.where(done, a, b), fresh, reward_state)
+      terms = jax.tree.map(lambda x: jnp.where(done, jnp.zeros_like(x), x), terms)
+    new = new.replace(reward_state=reward_state, rewards=terms)
+  return new
 
 
 Record = Callable[[AgentState, AgentState], Any]
