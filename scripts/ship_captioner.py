@@ -11,7 +11,7 @@ import os
 import shutil
 
 from jaxplore.bench import common as bench_common
-from jaxplore.train import checkpoint
+from jaxplore import checkpoint
 
 
 def _latest(workdir: str) -> str:

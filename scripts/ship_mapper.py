@@ -5,7 +5,7 @@
 
 Keeps the latest step's `params/...` arrays (no optimiser moments: a third of the bytes) and
 its JSON sidecar, written with the project's Checkpointer (data files split at 8 MB), so
-`train.checkpoint.load_mapping_models(out)` and `jaxplore explore --mapper-checkpoint OUT`
+`mapping.load.load_mapping_models(out)` and `jaxplore explore --mapper-checkpoint OUT`
 read it. MANIFEST.json: command, commit, device, step, parameter counts and the run's last
 train/val metrics (from metrics.jsonl). Refuses to write a file over 16 MB.
 
@@ -25,7 +25,7 @@ import jax
 import numpy as np
 
 from jaxplore.bench import common as bench_common
-from jaxplore.train import checkpoint
+from jaxplore import checkpoint
 
 
 def last_metrics(workdir: str) -> dict:
@@ -85,7 +85,7 @@ def main(argv=None):
   if os.path.exists(a.out):
     shutil.rmtree(a.out)
   dst = checkpoint.Checkpointer(a.out, max_to_keep=None)
-  dst.save(step, checkpoint._nest(params), side)
+  dst.save(step, checkpoint.nest(params), side)
   dst.close()
   commit = a.commit or shipped.get("commit") or bench_common.commit()
   device = shipped.get("device") or f"{jax.devices()[0].platform}:{jax.devices()[0].device_kind}"

@@ -15,7 +15,7 @@ import json
 import os
 
 from jaxplore.bench import common
-from jaxplore.train.checkpoint import Checkpointer
+from jaxplore.checkpoint import Checkpointer
 
 COLUMNS = ("BLEU-4", "METEOR", "ROUGE-L", "CIDEr-D", "SPICE", "CLIP-S")
 

@@ -118,3 +118,10 @@ def write_caption_folder(root: str, images: np.ndarray, captions: list[list[str]
       ann_id += 1
   with open(os.path.join(root, "captions.json"), "w") as f:
     json.dump(meta, f)
+
+
+def load_uint8(ds: CaptionDataset, size: int) -> np.ndarray:
+  """uint8 [N, size, size, 3] RGB of every image of `ds` (4x less device memory than
+  normalised float32; `caption.infer.normalize_uint8` normalises on device)."""
+  x = load_images(ds.image_paths, size, normalize=False)
+  return np.round(x * 255.0).astype(np.uint8)

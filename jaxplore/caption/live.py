@@ -1,20 +1,31 @@
-"""Captions of the agent's own frames, for `jaxplore explore` (the evaluation loop's captioner).
+"""CLIP + captioner on the agent's own views: what `jaxplore explore` and `jaxplore evaluate
+episodes` caption with (DESIGN.md decision 7: captioning is batched and sparse).
 
-Until the speaker policies exist, the explore job captions its view every k steps. Frames go
-through the trained CLIP's grid features and the trained captioner's greedy decoder in
-fixed-size batches (one compiled shape), as DESIGN.md decision 7 asks.
+    cap = LiveCaptioner(resolve("auto"), batch=8)
+    frames = resize_frames(rgb, cap.image_size)          # uint8 [N, S, S, 3], on device
+    feats = cap.encode(frames)                           # grid [N, G, F] + embedding [N, P]
+    texts = cap.captions(feats.grid)                     # greedy (beam=1) or beam search
+    scores = cap.clip_s(feats.embedding, texts)          # CLIP-S, w = 2.5
+
+Every call runs in fixed-size batches of `batch` views (the last one padded), so each jitted
+function compiles for one shape whatever number of views a speaker selects. Frames are brought
+to the CLIP's input size on device by `resize_frames` (antialiased bicubic, the kernel of
+`speaker.activation.preprocess`), so the activation speaker, the captioner and CLIP-S all see
+the same pixels.
 """
 from __future__ import annotations
 
 import os
+from typing import NamedTuple
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 from flax import nnx
-from PIL import Image
 
-from jaxplore.train import captioner as captioner_job
-from jaxplore.train import clip as clip_job
+from jaxplore.caption import infer
+from jaxplore.caption import tokenizer as tok_lib
+from jaxplore.caption.load import load_captioner, load_clip
 
 DEFAULT_WEIGHTS = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(
     os.path.abspath(__file__)))), "weights", "captioner")
@@ -34,37 +45,145 @@ def resolve(choice: str | None) -> str | None:
   return path
 
 
-class LiveCaptioner:
-  """Greedy captions of raw uint8 RGB frames [B, H, W, 3] with a trained grid captioner."""
+def resize_frames(rgb: jax.Array, size: int) -> jax.Array:
+  """uint8 [..., H, W, 3] frames -> uint8 [..., size, size, 3] (jittable, any leading axes).
 
-  def __init__(self, workdir: str, batch: int = 8, max_len: int | None = None):
-    self.captioner = captioner_job.load_captioner(workdir)
+  Antialiased bicubic (`jax.image.resize`, the kernel `speaker.activation.preprocess` uses),
+  clipped and rounded back to uint8; frames already at `size` pass through unchanged.
+  """
+  rgb = jnp.asarray(rgb)
+  if rgb.shape[-3:-1] == (size, size):
+    return rgb.astype(jnp.uint8)
+  x = rgb.astype(jnp.float32)
+  x = jax.image.resize(x, rgb.shape[:-3] + (size, size, 3), method="cubic", antialias=True)
+  return jnp.round(jnp.clip(x, 0.0, 255.0)).astype(jnp.uint8)
+
+
+class ViewFeatures(NamedTuple):
+  """CLIP image features of N views.
+
+  grid: float32 [N, G, F] the captioner's visual tokens (device array).
+  embedding: float32 [N, P] projected image embedding, NOT normalised (host array): its mean
+    over P is the activation speaker's scalar (`speaker.activation_value`), its direction
+    CLIP-S's image side.
+  """
+  grid: jax.Array
+  embedding: np.ndarray
+
+
+def _pad_to(x: np.ndarray, n: int) -> np.ndarray:
+  """x with its last row repeated to n rows (one compiled shape for a short final batch)."""
+  k = len(x)
+  return x if k == n else np.concatenate([x, np.repeat(x[-1:], n - k, axis=0)])
+
+
+class LiveCaptioner:
+  """A trained grid captioner and its CLIP, for raw uint8 RGB views in fixed-size batches.
+
+  Args:
+    workdir: a `jaxplore train captioner` workdir or shipped weights (weights/captioner/,
+      which keep their CLIP in clip/).
+    batch: views per compiled call (CLIP and decoder).
+    max_len: most generated tokens (default: the captioner's).
+    beam: 1 = greedy decoding, K > 1 = beam search with K beams.
+  """
+
+  def __init__(self, workdir: str, batch: int = 8, max_len: int | None = None, beam: int = 1):
+    if batch < 1 or beam < 1:
+      raise ValueError(f"LiveCaptioner: batch={batch} and beam={beam} must be >= 1")
+    self.captioner = load_captioner(workdir)
     if self.captioner.config.kind != "grid":
-      raise ValueError(f"{workdir} holds a {self.captioner.config.kind!r} captioner; explore "
-                       "captions whole frames, so pass a grid (CLIP-feature) captioner")
+      raise ValueError(f"{workdir} holds a {self.captioner.config.kind!r} captioner; the "
+                       "agent's views are captioned whole, so pass a grid (CLIP-feature) "
+                       "captioner")
     # Shipped weights keep their CLIP inside (weights/captioner/clip); a training workdir
     # names the CLIP it was trained on.
     clip_dir = os.path.join(workdir, "clip")
     if not os.path.isdir(clip_dir):
       clip_dir = self.captioner.sidecar.get("clip_workdir", "")
-    self.clip = clip_job.load_clip(clip_dir)
+    self.clip = load_clip(clip_dir)
+    self.workdir = workdir
     self.batch = batch
+    self.beam = beam
     self.max_len = max_len or self.captioner.config.max_len
     graphdef = self.clip.graphdef
 
     @jax.jit
-    def grid(states, images):
-      return nnx.merge(graphdef, *states).encode_image(
-          clip_job.normalize_uint8(images), return_grid=True).grid
+    def encode(state, images):
+      f = nnx.merge(graphdef, state).encode_image(infer.normalize_uint8(images),
+                                                  return_grid=True)
+      return f.grid, f.embedding
 
-    self._grid = grid
+    self._encode = encode
+    self._encode_text = infer.make_encoders(graphdef)[1]
+
+  @property
+  def image_size(self) -> int:
+    """The CLIP's input side, pixels."""
+    return self.clip.image_size
+
+  def encode(self, frames: np.ndarray) -> ViewFeatures:
+    """CLIP features of uint8 [N, S, S, 3] frames at `image_size` (`resize_frames`)."""
+    frames = np.asarray(frames)
+    s = self.image_size
+    if frames.ndim != 4 or frames.shape[1:] != (s, s, 3) or frames.dtype != np.uint8:
+      raise ValueError(f"frames: expected uint8 [N, {s}, {s}, 3] (resize_frames), got "
+                       f"{frames.dtype} {frames.shape}")
+    grids, embs = [], []
+    for i in range(0, len(frames), self.batch):
+      part = frames[i:i + self.batch]
+      g, e = self._encode(self.clip.state, jnp.asarray(_pad_to(part, self.batch)))
+      grids.append(g[:len(part)])
+      embs.append(np.asarray(e)[:len(part)])
+    if not grids:
+      shapes = jax.eval_shape(self._encode, self.clip.state,
+                              jax.ShapeDtypeStruct((self.batch, s, s, 3), jnp.uint8))
+      return ViewFeatures(jnp.zeros((0,) + shapes[0].shape[1:], jnp.float32),
+                          np.zeros((0,) + shapes[1].shape[1:], np.float32))
+    return ViewFeatures(jnp.concatenate(grids), np.concatenate(embs).astype(np.float32))
+
+  def activation(self, frames: np.ndarray) -> np.ndarray:
+    """float32 [N] the activation speaker's scalar of each frame: the mean of its projected
+    image embedding (`speaker.activation_value` of the same frames)."""
+    return self.encode(frames).embedding.mean(axis=-1).astype(np.float32)
+
+  def captions(self, grid: jax.Array) -> list[str]:
+    """Captions of views from their CLIP grid tokens [N, G, F] (greedy or beam search)."""
+    if grid.shape[0] == 0:
+      return []
+    feats = infer.Features(jnp.asarray(grid), None, None)
+    return infer.caption_split(self.captioner.graphdef, self.captioner.params, feats,
+                               self.captioner.tokenizer, self.max_len, self.batch,
+                               beam=self.beam)
+
+  def clip_s(self, embedding: np.ndarray, texts: list[str]) -> np.ndarray:
+    """float64 [N] CLIP-S (Hessel et al. 2021, w = 2.5) of each view with its caption.
+
+    Args:
+      embedding: float [N, P] image embeddings (`ViewFeatures.embedding`; any scale).
+      texts: N captions.
+    """
+    from jaxplore.eval import episode as episode_metrics
+    embedding = np.asarray(embedding)
+    if len(texts) != len(embedding):
+      raise ValueError(f"texts: expected {len(embedding)} captions (one per view), got "
+                       f"{len(texts)}")
+    if not texts:
+      return np.zeros(0, np.float64)
+    ids = tok_lib.encode_captions(self.clip.tokenizer, list(texts), self.clip.text_len)
+    txt = infer.batched(self._encode_text, (self.clip.state,), ids, self.batch)
+    return episode_metrics.clip_scores(embedding, txt)
+
+  def warm(self) -> None:
+    """Compiles the CLIP, decoder and text encoder for the batch shape (one padded call
+    each), so timings after it exclude compilation."""
+    s = self.image_size
+    feats = self.encode(np.zeros((1, s, s, 3), np.uint8))
+    texts = self.captions(feats.grid)
+    self.clip_s(feats.embedding, texts)
 
   def __call__(self, rgb: np.ndarray) -> list[str]:
-    size = self.clip.image_size
-    frames = np.stack([np.asarray(Image.fromarray(np.asarray(f)).resize((size, size),
-                                                                         Image.BICUBIC))
-                       for f in rgb])
-    grid = jax.numpy.asarray(clip_job.batched(self._grid, (self.clip.state,), frames, self.batch))
-    feats = captioner_job.Features(grid, None, None)
-    return captioner_job.caption_split(self.captioner.graphdef, self.captioner.params, feats,
-                                       self.captioner.tokenizer, self.max_len, self.batch)
+    """Captions of raw uint8 frames [B, H, W, 3] of any size (resized on device)."""
+    frames = np.asarray(jax.jit(resize_frames, static_argnums=1)(jnp.asarray(rgb),
+                                                                 self.image_size))
+    return self.captions(self.encode(frames).grid)

@@ -35,7 +35,7 @@ import jax.numpy as jnp
 import numpy as np
 from scipy import ndimage
 
-from jaxplore.caption import describe
+from jaxplore.caption import data, describe
 from jaxplore.scenes import catalog, generate, raster, types
 from jaxplore.sim.camera import CameraConfig
 from jaxplore.sim.render import render
@@ -374,9 +374,9 @@ def generate_views(split: types.Split, count: int, out: str, family: types.Famil
     seed: dataset seed, >= 0.
     config: generator settings (defaults: ViewsConfig()).
     progress: show a tqdm bar.
-    workers: > 1 runs that many `jaxplore data views --shard` subprocesses (the host half,
-      apartment generation and captioning, is the bound once rendering is on a GPU) and
-      merges their captions; the folder is identical to a one-process run.
+    workers: > 1 runs that many processes, one shard each (the host half, apartment
+      generation and captioning, is the bound once rendering is on a GPU) and merges their
+      captions; the folder is identical to a one-process run.
     shard: (i, n): only chunks c with c % n == i, captions to `captions.shard-i.json`
       (what a worker does; `merge_shards` joins them).
   """
@@ -392,11 +392,8 @@ def generate_views(split: types.Split, count: int, out: str, family: types.Famil
     raise ValueError(f"--seed={seed} must be >= 0")
   if workers < 1:
     raise ValueError(f"--workers={workers} must be >= 1")
-  if workers > 1:
-    if config is not None:
-      raise ValueError("workers > 1 runs the CLI, which uses the default ViewsConfig; "
-                       "pass config=None or workers=1")
-    return _run_workers(split, count, out, family, size, seed, workers, progress)
+  if workers > 1 and shard is None:
+    return _run_workers(split, count, out, family, size, seed, config, workers, progress)
   cfg = dataclasses.replace(config or ViewsConfig(), size=size)
   camera, screen_cam = cfg.camera(), cfg.camera(min(cfg.screen_size, cfg.size))
   num_scenes = generate.num_scenes(family, split)
@@ -476,36 +473,61 @@ def merge_shards(out: str, num_shards: int) -> str:
   return out
 
 
-def _run_workers(split, count, out, family, size, seed, workers, progress) -> str:
-  import subprocess
-  import sys
+def _generate_shard(kwargs: dict) -> None:
+  """One worker's part of `generate_views(workers=N)` (runs in a spawned process)."""
+  generate_views(**kwargs)
+
+
+def _worker_env() -> None:
+  # Before the worker's first JAX call: GPU workers must not each pre-allocate most of the
+  # device memory.
+  os.environ["XLA_PYTHON_CLIENT_PREALLOCATE"] = "false"
+
+
+def _run_workers(split, count, out, family, size, seed, config, workers, progress) -> str:
+  import concurrent.futures
+  import multiprocessing
   # Each worker is its own process (own JAX runtime): the host work is Python, and threads
-  # would share one GIL. GPU workers must not each pre-allocate most of the device memory.
-  env = dict(os.environ, XLA_PYTHON_CLIENT_PREALLOCATE="false")
-  procs = [subprocess.Popen(
-      [sys.executable, "-m", "jaxplore.cli", "data", "views", "--split", split,
-       "--count", str(count), "--out", out, "--family", family, "--size", str(size),
-       "--seed", str(seed), "--shard", f"{i}/{workers}"],
-      env=env, stdout=subprocess.DEVNULL, stderr=None if (progress and i == 0) else
-      subprocess.DEVNULL) for i in range(workers)]
-  codes = [p.wait() for p in procs]
-  if any(codes):
-    raise RuntimeError(f"view workers exited with {codes}; rerun with --workers 1 to see why")
+  # would share one GIL. Spawned, not forked: a fork of a process with a live JAX runtime
+  # can deadlock.
+  jobs = [dict(split=split, count=count, out=out, family=family, size=size, seed=seed,
+               config=config, progress=progress and i == 0, shard=(i, workers))
+          for i in range(workers)]
+  with concurrent.futures.ProcessPoolExecutor(
+      workers, mp_context=multiprocessing.get_context("spawn"),
+      initializer=_worker_env) as pool:
+    for job, future in zip(jobs, [pool.submit(_generate_shard, j) for j in jobs]):
+      try:
+        future.result()
+      except Exception as err:  # noqa: BLE001 - name the shard, keep the cause
+        raise RuntimeError(f"view worker {job['shard'][0]} of {workers} failed: {err}; "
+                           "rerun with workers=1 to see the traceback") from err
   return merge_shards(out, workers)
 
 
-def cli(a) -> None:
-  """`jaxplore data views`: generates the folder and prints its path and a summary."""
-  shard = None
-  if a.shard:
+def ensure_views(folder: str, split: str, count: int, family: str, size: int,
+                 seed: int) -> data.CaptionDataset:
+  """The described-views folder `folder`, generated first if it has no captions.json.
+
+  Generation is deterministic in (split, count, family, size, seed), so a training job, an
+  evaluation and a fresh machine get the same folder.
+
+  Raises:
+    checkpoint.StorageError: the folder cannot be written (one line naming it and the fix).
+    ValueError: the folder's captions.json lists no captioned image.
+  """
+  from jaxplore import checkpoint
+
+  if not os.path.isfile(os.path.join(folder, "captions.json")):
+    checkpoint.check_writable(folder)
+    print(f"generating {count} {family}/{split} views ({size}x{size}, seed {seed}) "
+          f"in {folder}", flush=True)
     try:
-      i, n = (int(x) for x in a.shard.split("/"))
-      assert 0 <= i < n
-    except (ValueError, AssertionError):
-      raise SystemExit(f"--shard={a.shard!r}: expected I/N with 0 <= I < N, e.g. 0/4")
-    shard = (i, n)
-  path = generate_views(a.split, a.count, a.out, family=a.family, size=a.size, seed=a.seed,
-                        progress=shard is None or shard[0] == 0, workers=a.workers,
-                        shard=shard)
-  print(json.dumps(dict(out=path, images=a.count, family=a.family, split=a.split,
-                        size=a.size, seed=a.seed)))
+      generate_views(split, count, folder, family=family, size=size, seed=seed,
+                     progress=True)
+    except OSError as err:
+      raise checkpoint.storage_error(err, folder) from None
+  ds = data.load_caption_folder(folder)
+  if len(ds) == 0:
+    raise ValueError(f"{folder}/captions.json has no captioned images")
+  return ds

@@ -6,8 +6,8 @@
     part = evaluate("runs/captioner-tiny", split="test", beam=3, coco=False)
     result = rescore(part["out"])          # no model, no JAX: Java + pycocoevalcap only
 
-Steps: rebuild the captioner from its checkpoint alone (`train.captioner.load_captioner`)
-and the CLIP it was trained on (sidecar `clip_workdir`, `train.clip.load_clip`); compute the
+Steps: rebuild the captioner from its checkpoint alone (`caption.load.load_captioner`)
+and the CLIP it was trained on (sidecar `clip_workdir`, `caption.load.load_clip`); compute the
 split's features as in training (grid or regions); decode every view (beam search, or greedy
 for beam 1, in fixed-size batches); CLIP-S (Hessel et al. 2021) with our CLIP; then score the
 (image id, caption, references) rows with `CaptionScorer` (pycocoevalcap: BLEU-1..4, METEOR,
@@ -31,6 +31,7 @@ features don't fit the captioner; `JavaNotFoundError` (from caption_metrics) wit
 """
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 
@@ -66,10 +67,11 @@ def evaluate(checkpoint: str, split: str = "test", beam: int = 3, out: str | Non
      CLIP-S in [0, 2.5].
   """
   from jaxplore.caption import data as data_lib
+  from jaxplore.caption import infer
   from jaxplore.caption import tokenizer as tok_lib
+  from jaxplore.caption.load import load_captioner, load_clip
+  from jaxplore.caption.views import ensure_views
   from jaxplore.eval import caption_metrics
-  from jaxplore.train import captioner as cap_job
-  from jaxplore.train import clip as clip_job
 
   if split not in ("train", "val", "test"):
     raise ValueError(f"--split {split!r}: choose train, val or test")
@@ -77,30 +79,30 @@ def evaluate(checkpoint: str, split: str = "test", beam: int = 3, out: str | Non
     raise ValueError(f"--beam {beam} must be >= 1")
   if coco:
     caption_metrics.require_java()  # fail before minutes of decoding, not after
-  cap = cap_job.load_captioner(checkpoint)
+  cap = load_captioner(checkpoint)
   side = cap.sidecar
-  clip = clip_job.load_clip(side["clip_workdir"])
+  clip = load_clip(side["clip_workdir"])
   d = side["config"]["data"]
   if data_dir is None:
     folder = d.get(f"{split}_dir") or os.path.join(os.path.dirname(d["val_dir"]), split)
-    ds = clip_job.ensure_views(folder, split, d.get(f"{split}_count", d["val_count"]),
-                               d["family"], d["size"], d["seed"])
+    ds = ensure_views(folder, split, d.get(f"{split}_count", d["val_count"]),
+                      d["family"], d["size"], d["seed"])
   else:
     ds = data_lib.load_caption_folder(data_dir)
   if max_images:
     ds = data_lib.CaptionDataset(ds.root, ds.image_ids[:max_images],
                                  ds.image_paths[:max_images], ds.captions[:max_images])
-  feats = cap_job.dataset_features(clip, ds, side["features"], side["max_objects"], chunk)
-  cap_job.check_feature_dim(feats, cap.config, side["clip_workdir"])
-  cands = cap_job.caption_split(cap.graphdef, cap.params, feats, cap.tokenizer,
-                                cap.config.max_len, chunk, beam=beam)
+  feats = infer.dataset_features(clip, ds, side["features"], side["max_objects"], chunk)
+  infer.check_feature_dim(feats, cap.config, side["clip_workdir"])
+  cands = infer.caption_split(cap.graphdef, cap.params, feats, cap.tokenizer,
+                              cap.config.max_len, chunk, beam=beam)
 
-  images = clip_job.load_uint8(ds, clip.image_size)
+  images = data_lib.load_uint8(ds, clip.image_size)
   ids = tok_lib.encode_captions(clip.tokenizer, cands, clip.text_len)
   # CLIP-S per image, in batches (the CLIP's own image normalisation).
-  enc_img, enc_txt = clip_job.make_encoders(clip.graphdef)
-  img = clip_job.batched(enc_img, (clip.state,), images, chunk)
-  txt = clip_job.batched(enc_txt, (clip.state,), ids, chunk)
+  enc_img, enc_txt = infer.make_encoders(clip.graphdef)
+  img = infer.batched(enc_img, (clip.state,), images, chunk)
+  txt = infer.batched(enc_txt, (clip.state,), ids, chunk)
   clip_s = caption_metrics.clip_s_from_embeddings(img, txt)
 
   suffix = "" if coco else NOCOCO_SUFFIX
@@ -252,28 +254,46 @@ def format_table(result: dict) -> str:
   return "\n".join(lines)
 
 
-def cli(a) -> None:
-  """`jaxplore evaluate captioner`: prints the table and writes the JSON.
+@dataclasses.dataclass(frozen=True)
+class Request:
+  """What `jaxplore evaluate captioner` asks for: a checkpoint to decode and score, or a
+  --no-coco JSON to rescore (`rescore`), never both.
 
-  Either --checkpoint (decode, CLIP-S, and the COCO metrics unless --no-coco) or --rescore
-  FILE (the COCO metrics of a --no-coco JSON).
+  Attributes:
+    checkpoint: a `jaxplore train captioner` workdir (decode, CLIP-S, COCO metrics).
+    rescore: a `--no-coco` evaluation JSON whose COCO metrics to compute.
+    coco: False skips the Java scorers (CLIP-S only); only with `checkpoint`.
+    split, beam, data, max_images, out: as `evaluate` (out also for `rescore`).
+  """
+  checkpoint: str | None = None
+  rescore: str | None = None
+  coco: bool = True
+  split: str = "test"
+  beam: int = 3
+  data: str | None = None
+  max_images: int = 0
+  out: str | None = None
+
+
+def run(req: Request) -> dict:
+  """Evaluates or rescores as `req` asks; returns the result `format_table` prints.
+
+  Raises:
+    ValueError: a request that names both or neither of checkpoint and rescore, or no Java
+      where the COCO metrics need it (the message says how to go without).
   """
   from jaxplore.eval.caption_metrics import JavaNotFoundError
-  rescore_path = getattr(a, "rescore", None)
-  no_coco = getattr(a, "no_coco", False)
   try:
-    if rescore_path:
-      if a.checkpoint or no_coco:
+    if req.rescore:
+      if req.checkpoint or not req.coco:
         raise ValueError("--rescore FILE scores a --no-coco JSON on its own: give neither "
                          "--checkpoint nor --no-coco with it")
-      result = rescore(rescore_path, out=a.out)
-    elif not a.checkpoint:
+      return rescore(req.rescore, out=req.out)
+    if not req.checkpoint:
       raise ValueError("give --checkpoint DIR (decode and score a split) or --rescore FILE "
                        "(score a --no-coco JSON)")
-    else:
-      result = evaluate(a.checkpoint, split=a.split, beam=a.beam, out=a.out, data_dir=a.data,
-                        max_images=a.max_images, coco=not no_coco)
+    return evaluate(req.checkpoint, split=req.split, beam=req.beam, out=req.out,
+                    data_dir=req.data, max_images=req.max_images, coco=req.coco)
   except JavaNotFoundError as err:  # bad environment, reported like bad input (exit 2)
     raise ValueError(f"{err} Or decode with --no-coco here and run --rescore FILE where "
                      "Java is.") from err
-  print(format_table(result))

@@ -10,4 +10,5 @@ Modules (all functions are written for ONE agent; batch them with `jax.vmap`):
                 (scan-matching cost volume + soft-argmax, learned residual on top).
   metrics       IoU, Acc (m²), AS (m², %) of a global map against the ground truth.
   train         one jitted train step for the mapper and the pose estimator.
+  load          the trained mapper and pose estimator from a checkpoint (no training code).
 """

@@ -9,14 +9,24 @@ run. By default the panels are every logged metric except timings (`*_s`, `*_per
 """
 from __future__ import annotations
 
+import json
 import math
 import os
 import sys
 from typing import Mapping, Sequence
 
-from jaxplore.train.logging import read_jsonl
-
 _TIMING_SUFFIXES = ("_s", "_per_s", "_seconds")
+
+
+def read_jsonl(path: str) -> list[dict]:
+  """All rows of a metrics.jsonl file (`train.logging.MetricWriter` writes them).
+
+  A last line without its newline is a row a killed run was writing: it is left out.
+  """
+  with open(path, encoding="utf-8") as f:
+    lines = f.read().split("\n")
+  # split() leaves "" after a final newline, or the torn row of a killed writer.
+  return [json.loads(line) for line in lines[:-1] if line.strip()]
 
 
 def metrics_path(run: str) -> str:

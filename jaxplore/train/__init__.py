@@ -1,8 +1,13 @@
-"""Training jobs: host loops around jitted steps, checkpoints, metric logs, config loading.
+"""Training jobs: the one host loop, metric logs, config loading, and the jobs that use them.
 
 Modules:
-  config      get_config() files and `--config.key=value` overrides (type-checked).
-  checkpoint  orbax checkpoints in workdir/checkpoints/<step> + JSON sidecar; shape checks.
-  logging     JSON-lines + TensorBoard metric writer.
-  mapper      `train(config, workdir)`: the mapper + pose-estimator training job.
+  config      get_config() files, their bases and `--config.key=value` overrides (typed).
+  loop        the host loop every job runs (`loop.run(loop.Job(...))`): resume, cadences,
+              the non-finite stop, logs, checkpoints, curves, I/O errors in one line.
+  logging     JSON-lines + TensorBoard metric writer, the steady step rate.
+  mapper      `train(config, workdir)`: the mapper + pose-estimator job.
+  clip        `train(config, workdir)`: our CLIP, contrastive, on the described views.
+  captioner   `train(config, workdir)`: the captioner, XE then SCST, on frozen CLIP features.
+Checkpoints are `jaxplore.checkpoint`; loading trained models for inference is in the
+packages that own them (`mapping.load`, `caption.load`), which never import this one.
 """

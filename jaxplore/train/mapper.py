@@ -4,44 +4,39 @@
     cfg = config_lib.load_config("configs/mapper/tiny.py", ["--config.total_steps=8"])
     summary = mapper.train(cfg, "runs/mapper-tiny")
 
-One iteration = one jitted rollout of the scripted explorer (`mapping.data`: T steps x B
+One call = one jitted rollout of the scripted explorer (`train.mapper_data`: T steps x B
 apartments, noise on) + one jitted update that shuffles the T*B samples on device and runs
 T*B / batch_size Adam steps (`mapping.train.make_train_step`) in a `lax.scan`, state donated.
+The host loop is `train.loop.run` (resume, cadences, logs, the non-finite stop, checkpoints).
 
-The host loop (`train`) is NOT jittable and is not meant to be: it moves only the per-step
-metrics to the host, checks that the loss and the parameters are finite, logs (JSON lines +
-TensorBoard), validates on val apartments, and checkpoints. Resume is automatic: rerunning
-with the same workdir restores the latest checkpoint and continues at its step. What resume
-restores exactly: parameters, optimiser state and step; the rollout restarts fresh episodes
-(the env state is not checkpointed), seeded by (seed, step), so a resumed run is
-deterministic but is not bit-identical to an uninterrupted one after the resume point.
+The checkpointed state is {'step', 'params', 'opt_state', 'rollout'}: 'rollout' is the
+rollout's carry (`MapperData.reset` / `.rollout`: env states mid-episode, policy states,
+previous frames; an opaque pytree here), so a resumed run continues the same episodes. Every
+key derives from (seed, step), so a run interrupted and resumed ends with the same
+parameters, bit for bit on CPU, as one that ran through.
 
 A non-finite loss (or parameters) stops training with FloatingPointError; the bad state is
-never saved, so the latest checkpoint is the last good one.
+never saved, so the latest checkpoint is the last good one. Setting optim.max_grad_norm
+(the advice) keeps the optimiser state's structure, so that checkpoint resumes with it.
 """
 from __future__ import annotations
 
-import json
-import os
-import time
 from typing import Any
 
 import jax
 import jax.numpy as jnp
 import ml_collections
-import numpy as np
-from tqdm import tqdm
 
-from jaxplore.mapping import data as data_lib
+from jaxplore import checkpoint as ckpt_lib
+from jaxplore.mapping import load as mapping_load
 from jaxplore.mapping import mapper as mapper_lib
 from jaxplore.mapping import metrics as metrics_lib
 from jaxplore.mapping import pose as pose_lib
 from jaxplore.mapping import train as train_lib
 from jaxplore.mapping.projection import LocalMapConfig, project_depth
-from jaxplore.report import curves
 from jaxplore.sim.env import EnvConfig, NoiseConfig
-from jaxplore.train import checkpoint as ckpt_lib
-from jaxplore.train.logging import MetricWriter, StepRate
+from jaxplore.train import loop
+from jaxplore.train import mapper_data as data_lib
 
 
 # ------------------------------------------------------------------------------------------
@@ -93,13 +88,19 @@ def build_configs(config: ml_collections.ConfigDict) -> dict[str, Any]:
               updates_per_rollout=k)
 
 
-def sidecar(config: ml_collections.ConfigDict, parts: dict[str, Any]) -> dict:
-  """The JSON sidecar: model configs (enough to rebuild the models) and the run config."""
-  return {"kind": "jaxplore.mapper+pose",
+def model_configs(config: ml_collections.ConfigDict) -> dict[str, dict]:
+  """The sidecar's model entries of `config`: what a resumed checkpoint must match."""
+  parts = build_configs(config)
+  return {"mapper": ckpt_lib.config_to_json(parts["mapper"]),
+          "pose": ckpt_lib.config_to_json(parts["pose"])}
+
+
+def sidecar(parts: dict[str, Any]) -> dict:
+  """The JSON sidecar: model configs (enough to rebuild the models without this job)."""
+  return {"kind": mapping_load.KIND,
           "mapper": ckpt_lib.config_to_json(parts["mapper"]),
           "pose": ckpt_lib.config_to_json(parts["pose"]),
-          "train": ckpt_lib.config_to_json(parts["train"]),
-          "config": json.loads(config.to_json())}
+          "train": ckpt_lib.config_to_json(parts["train"])}
 
 
 # ------------------------------------------------------------------------------------------
@@ -175,103 +176,63 @@ def make_evaluate(models: train_lib.Models, local: LocalMapConfig, camera, chunk
 
 
 # ------------------------------------------------------------------------------------------
-# The host loop.
+# The job.
 
 
 def train(config: ml_collections.ConfigDict, workdir: str, progress: bool = True) -> dict:
   """Trains (or resumes) the mapper and the pose estimator; returns a summary dict.
 
-  Not jittable: this is the host loop (module docstring).
+  Not jittable: host code around two jitted programs (module docstring).
 
   Raises:
     FloatingPointError: a non-finite loss or parameters; the last good checkpoint is kept.
     checkpoint.CheckpointMismatchError: workdir holds a checkpoint of a different model.
+    checkpoint.StorageError: workdir cannot be written or read (one line: path and fix).
   """
+  ckpt_lib.check_writable(workdir)   # before minutes of compilation, not after
   parts = build_configs(config)
-  k_updates = parts["updates_per_rollout"]
-  root = jax.random.key(config.seed)
-  k_init, k_data, k_loop, k_val = jax.random.split(root, 4)
-  models, state = train_lib.create(k_init, parts["mapper"], parts["pose"], parts["train"])
+  k_init, k_data, k_loop, k_val = jax.random.split(jax.random.key(config.seed), 4)
+  models, _ = mapping_load.abstract_models(parts["mapper"], parts["pose"])
+  map_fn, _ = train_lib.make_apply(models)
+  data = data_lib.MapperData(parts["data"], parts["local"], parts["env"], map_fn)
+  val = data_lib.MapperData(parts["val"], parts["local"], parts["env"], map_fn)
+  update = make_update(models, parts["train"], config.batch_size)
+  evaluate = make_evaluate(models, parts["local"], parts["env"].camera, config.val.chunk)
+  mapper_mode = parts["data"].prev_local == "mapper"
 
-  ckpt = ckpt_lib.Checkpointer(workdir, max_to_keep=config.max_to_keep)
-  writer = MetricWriter(workdir, tensorboard=config.tensorboard)
-  side = sidecar(config, parts)
-  try:
-    start = ckpt.latest_step()
-    if start is not None:
-      state = ckpt.restore(state, start)
-      state = jax.tree.map(jnp.asarray, state)
-    start = int(state.step)
-    if start > config.total_steps:
-      raise ValueError(f"workdir {workdir} holds step {start} > total_steps="
-                       f"{config.total_steps}; raise total_steps or use a fresh workdir")
+  def init():
+    _, ts = train_lib.create(k_init, parts["mapper"], parts["pose"], parts["train"])
+    carry = data.reset(jax.random.fold_in(k_data, 0),
+                       ts.params["mapper"] if mapper_mode else None)
+    return {"step": ts.step, "params": ts.params, "opt_state": ts.opt_state,
+            "rollout": carry}
 
-    map_fn, _ = train_lib.make_apply(models)
-    data = data_lib.MapperData(parts["data"], parts["local"], parts["env"], map_fn)
-    val = data_lib.MapperData(parts["val"], parts["local"], parts["env"], map_fn)
-    update = make_update(models, parts["train"], config.batch_size)
-    evaluate = make_evaluate(models, parts["local"], parts["env"].camera, config.val.chunk)
-    mapper_mode = parts["data"].prev_local == "mapper"
+  def train_call(state, step):
+    k_roll, k_shuffle = jax.random.split(jax.random.fold_in(k_loop, step))
+    carry, samples = data.rollout(state["rollout"], k_roll,
+                                  state["params"]["mapper"] if mapper_mode else None)
+    ts, m = update(train_lib.TrainState(step=state["step"], params=state["params"],
+                                        opt_state=state["opt_state"]), samples, k_shuffle)
+    finite = m.pop("params_finite")
+    return loop.Step(state={"step": ts.step, "params": ts.params, "opt_state": ts.opt_state,
+                            "rollout": carry},
+                     loss=m["loss"], params_finite=finite,
+                     metrics={f"train/{k}": v for k, v in m.items()})
 
-    def val_metrics(params):
-      # The val rollout is the same every time (fixed key), so numbers are comparable.
-      p = params["mapper"] if mapper_mode else None
-      k1, k2 = jax.random.split(k_val)
-      _, samples = val.rollout(val.reset(k1, p), k2, p)
-      return jax.device_get(evaluate(params, samples))
+  def val_metrics(state):
+    # The val rollout is the same every time (fixed key), so numbers are comparable.
+    p = state["params"]["mapper"] if mapper_mode else None
+    k1, k2 = jax.random.split(k_val)
+    _, samples = val.rollout(val.reset(k1, p), k2, p)
+    return {k: float(v) for k, v in jax.device_get(evaluate(state["params"], samples)).items()}
 
-    carry = data.reset(jax.random.fold_in(k_data, start),
-                       state.params["mapper"] if mapper_mode else None)
-    step, last, last_val = start, {}, {}
-    max_seconds = float(config.get("max_seconds", 0.0))
-    t0 = time.time()
-    rate = StepRate()   # a rollout and its updates are one training call
-    bar = tqdm(total=config.total_steps, initial=start, desc="train mapper", unit="step",
-               disable=not progress)
-    while step < config.total_steps:
-      t_call = time.perf_counter()
-      k_roll, k_shuffle = jax.random.split(jax.random.fold_in(k_loop, step))
-      carry, samples = data.rollout(carry, k_roll,
-                                    state.params["mapper"] if mapper_mode else None)
-      state, metrics = update(state, samples, k_shuffle)
-      metrics = jax.device_get(metrics)
-      rate.add(k_updates, time.perf_counter() - t_call)
-      loss = np.asarray(metrics["loss"])
-      if not (np.all(np.isfinite(loss)) and np.all(metrics["params_finite"])):
-        bad = step + 1 + int(np.argmax(~np.isfinite(loss) | ~metrics["params_finite"]))
-        good = ckpt.latest_step()
-        raise FloatingPointError(
-            f"non-finite loss or parameters at step {bad} (losses of this rollout: "
-            f"{loss.tolist()}); training stopped and this state was NOT saved. Last good "
-            f"checkpoint: {'none' if good is None else ckpt.step_dir(good)}. Fix: lower "
-            "optim.learning_rate or set optim.max_grad_norm, then rerun with the same "
-            "--workdir to resume from it.")
-      step = int(state.step)
-      bar.update(k_updates)
-      last = {f"train/{k}": float(np.mean(v)) for k, v in metrics.items()
-              if k != "params_finite"}
-      bar.set_postfix(loss=f"{last['train/loss']:.3f}")
-      if step % config.log_every == 0:
-        writer.write(step, {**last, **rate.metrics()})
-      # A wall-clock budget (max_seconds > 0) ends the run like total_steps does: validate,
-      # save, return; rerunning with the same workdir resumes from here.
-      out_of_time = 0 < max_seconds < time.time() - t0
-      final = step == config.total_steps or out_of_time
-      if step % config.eval_every == 0 or final:
-        last_val = {k: float(v) for k, v in val_metrics(state.params).items()}
-        writer.write(step, last_val)
-      if step % config.checkpoint_every == 0 or final:
-        ckpt.save(step, state, side)
-      if out_of_time:
-        break
-    bar.close()
-    if ckpt.latest_step() != step:  # e.g. resumed at total_steps: make sure it is on disk
-      ckpt.save(step, state, side)
-    return {"step": step, "workdir": os.path.abspath(workdir),
-            "checkpoint": ckpt.step_dir(step), **last, **rate.metrics(), **last_val,
-            "wall_seconds": round(time.time() - t0, 2),
-            "device": jax.devices()[0].device_kind}
-  finally:
-    writer.close()
-    ckpt.close()
-    curves.write_run_curves(workdir)   # <workdir>/curves.png, also after a NaN stop
+  side = sidecar(parts)
+  return loop.run(loop.Job(
+      name="mapper", workdir=workdir, config=config, total_steps=config.total_steps,
+      log_every=config.log_every, eval_every=config.eval_every,
+      checkpoint_every=config.checkpoint_every, init=init, train=train_call,
+      step_of=lambda s: int(s["step"]), sidecar=lambda s: side, models=model_configs,
+      evaluate=val_metrics, max_seconds=float(config.get("max_seconds", 0.0)),
+      max_to_keep=config.max_to_keep, tensorboard=config.tensorboard, progress=progress,
+      advice="lower optim.learning_rate or set optim.max_grad_norm (e.g. "
+             "--config.optim.max_grad_norm=1.0)"))

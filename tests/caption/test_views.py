@@ -121,6 +121,19 @@ def test_shards_merge_to_the_one_process_folder(folder, tmp_path):
     views.generate_views("train", 1, out, workers=0)
 
 
+def test_workers_write_the_one_process_folder(folder, tmp_path):
+  # workers > 1: spawned processes, one shard each (no `python -m jaxplore.cli`), merged.
+  out = views.generate_views("train", COUNT, str(tmp_path / "workers"), family="small",
+                             size=64, config=CFG, workers=2)
+  with open(os.path.join(folder, "captions.json")) as f, \
+       open(os.path.join(out, "captions.json")) as g:
+    assert f.read() == g.read()
+  names = sorted(os.listdir(os.path.join(folder, "images")))
+  match, mismatch, errors = filecmp.cmpfiles(os.path.join(folder, "images"),
+                                             os.path.join(out, "images"), names, shallow=False)
+  assert len(match) == COUNT and not mismatch and not errors
+
+
 def test_tokenizer_round_trips(folder):
   caps = [c for cs in data.load_caption_folder(folder).captions for c in cs]
   tok = tok_lib.train_tokenizer(caps, vocab_size=500)

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 
 from jaxplore.mapping import mapper, pose, projection, train
-from jaxplore.train import checkpoint as ckpt_lib
+from jaxplore import checkpoint as ckpt_lib
+from jaxplore.mapping.load import load_mapping_models
 
 CAM = projection.CameraConfig(rows=32, width=32)
 LOCAL = projection.LocalMapConfig(size=21)
@@ -52,7 +53,7 @@ def test_save_drop_restore_and_rebuild(tmp_path):
   ck.close()
 
   # The sidecar alone rebuilds the models (no training code, no config file).
-  map_fn, pose_fn, params, side = ckpt_lib.load_mapping_models(str(tmp_path))
+  map_fn, pose_fn, params, side = load_mapping_models(str(tmp_path))
   _same(params, state.params)
   rgb = jnp.zeros((32, 32, 3), jnp.uint8)
   depth = jnp.ones((32, 32), jnp.float32)
@@ -99,14 +100,13 @@ def test_data_files_stay_under_the_repo_limit(tmp_path):
 
 
 def test_loading_a_checkpoint_of_another_kind_names_the_right_workdir(tmp_path):
-  from jaxplore.train import captioner as cap_job
-  from jaxplore.train import clip as clip_job
+  from jaxplore.caption.load import load_captioner, load_clip
   ck = ckpt_lib.Checkpointer(str(tmp_path))
   ck.save(1, {"params": {"w": np.zeros(2, np.float32)}}, {"kind": "jaxplore.mapper+pose"})
   ck.close()
   with pytest.raises(ckpt_lib.CheckpointMismatchError,
                      match=r"'jaxplore.mapper\+pose' checkpoint, not a CLIP.*jaxplore train clip"):
-    clip_job.load_clip(str(tmp_path))
+    load_clip(str(tmp_path))
   with pytest.raises(ckpt_lib.CheckpointMismatchError,
                      match=r"not a captioner.*jaxplore train captioner"):
-    cap_job.load_captioner(str(tmp_path))
+    load_captioner(str(tmp_path))

@@ -11,12 +11,14 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 import numpy as np
 import pytest
 
+from jaxplore import checkpoint as ckpt_lib
 from jaxplore.caption import data as data_lib
+from jaxplore.caption import infer
+from jaxplore.caption.load import load_clip
+from jaxplore.report.curves import read_jsonl
 from jaxplore.train import captioner as cap_job
-from jaxplore.train import checkpoint as ckpt_lib
 from jaxplore.train import clip as clip_job
 from jaxplore.train import config as config_lib
-from jaxplore.train.logging import read_jsonl
 
 CLIP_TINY = "configs/clip/tiny.py"
 CAP_TINY = "configs/captioner/tiny.py"
@@ -65,14 +67,14 @@ def test_clip_run_generates_data_validates_and_checkpoints(views, clip_run):
 
 def test_load_clip_rebuilds_the_trained_model(clip_run):
   workdir, _ = clip_run
-  loaded = clip_job.load_clip(workdir)
+  loaded = load_clip(workdir)
   raw = ckpt_lib.Checkpointer(workdir).restore_raw(8)
   flat = ckpt_lib.flatten(loaded.state)
   assert flat and all(("params/" + p) in raw for p in flat)
   for p, x in flat.items():
     np.testing.assert_array_equal(np.asarray(x), raw["params/" + p])
   assert loaded.image_size == 64 and len(loaded.tokenizer) == loaded.config.text.vocab_size
-  enc_img, _ = clip_job.make_encoders(loaded.graphdef)
+  enc_img, _ = infer.make_encoders(loaded.graphdef)
   e = np.asarray(enc_img((loaded.state,), np.zeros((2, 64, 64, 3), np.uint8)))
   np.testing.assert_allclose(np.linalg.norm(e, axis=-1), 1.0, rtol=1e-5)
 
@@ -80,7 +82,8 @@ def test_load_clip_rebuilds_the_trained_model(clip_run):
 def test_clip_wrong_shape_checkpoint_fails_clearly(views, clip_run):
   workdir, _ = clip_run
   with pytest.raises(ckpt_lib.CheckpointMismatchError,
-                     match=r"(?s)params/.*checkpoint shape.*model shape.*Fix: build"):
+                     match=r"clip\.projection_dim is 32 there, 16 now.*Fix: resume with "
+                           r"--config\.model\.projection_dim=32 \(the checkpoint's values\)"):
     clip_job.train(_clip_cfg(views, "--config.model.projection_dim=16"), workdir,
                    progress=False)
 
@@ -227,11 +230,19 @@ def test_rescore_refuses_files_that_are_not_an_evaluation(tmp_path, capsys):
   assert rc == 2 and "neither" in capsys.readouterr().err
 
 
-def test_captioner_wrong_shape_checkpoint_fails_clearly(views, clip_run, cap_run):
+def test_captioner_resume_refuses_another_model(views, clip_run, cap_run):
   with pytest.raises(ckpt_lib.CheckpointMismatchError,
-                     match=r"(?s)params/.*checkpoint shape.*model shape"):
+                     match=r"captioner\.d_model is 32 there, 48 now.*--config\.model\.d_model=32"):
     cap_job.train(_cap_cfg(views, clip_run[0], "--config.model.d_model=48"), cap_run[0],
                   progress=False)
+  # Heads change no parameter shape: only the sidecar's model config tells them apart.
+  with pytest.raises(ckpt_lib.CheckpointMismatchError) as err:
+    cap_job.train(_cap_cfg(views, clip_run[0], "--config.model.num_heads=2",
+                           "--config.scst.steps=4"), cap_run[0], progress=False)
+  msg = str(err.value)
+  assert "captioner.num_heads is 4 there, 2 now" in msg and "\n" not in msg
+  assert "Fix: resume with --config.model.num_heads=4 (the checkpoint's values)" in msg
+  assert ckpt_lib.Checkpointer(cap_run[0]).latest_step() == 26
 
 
 def test_captioner_nan_in_scst_stops_and_keeps_last_checkpoint(views, clip_run, cap_run):
@@ -252,7 +263,7 @@ def test_pooling_weights_by_hand():
   boxes = np.array([[[0.0, 0.0, 1.0, 1.0], [0.0, 0.0, 0.5, 0.5], [0.6, 0.6, 0.62, 0.62],
                      [0.0, 0.0, 1.0, 1.0]]], np.float32)
   valid = np.array([[True, True, True, False]])
-  w = cap_job.pooling_weights(boxes, valid, 2)               # cells centred at .25, .75
+  w = infer.pooling_weights(boxes, valid, 2)               # cells centred at .25, .75
   np.testing.assert_allclose(w[0, 0], [0.25] * 4)
   np.testing.assert_allclose(w[0, 1], [1, 0, 0, 0])          # top-left cell only
   np.testing.assert_allclose(w[0, 2], [0, 0, 0, 1])          # sliver: the cell under it
@@ -261,7 +272,7 @@ def test_pooling_weights_by_hand():
 
 def test_instance_boxes_cover_the_listed_objects(views, clip_run):
   ds = data_lib.load_caption_folder(views["val"])
-  boxes, valid = cap_job.instance_boxes(ds, max_objects=3)
+  boxes, valid = infer.instance_boxes(ds, max_objects=3)
   assert boxes.shape == (len(ds), 4, 4) and valid[:, 0].all()
   with open(os.path.join(views["val"], "captions.json")) as f:
     meta = json.load(f)["images"]

@@ -1,14 +1,18 @@
-"""The mapper training job on CPU: learning, checkpoints, resume, shape mismatch, NaN stop."""
+"""The mapper training job on CPU: learning, checkpoints, bit-identical resume, model checks,
+the NaN stop and the resume its advice asks for."""
+import os
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 from jaxplore.mapping import mapper, pose, projection, train
-from jaxplore.train import checkpoint as ckpt_lib
+from jaxplore import checkpoint as ckpt_lib
+from jaxplore.mapping.load import load_mapping_models
+from jaxplore.report.curves import read_jsonl
 from jaxplore.train import config as config_lib
 from jaxplore.train import mapper as job
-from jaxplore.train.logging import read_jsonl
 
 TINY = "configs/mapper/tiny.py"
 # 4 steps = 2 rollouts of 2 robots x 4 steps, 2 updates of 4 samples each.
@@ -26,8 +30,13 @@ def _samples(t=2, b=2, side=32, L=21):
   gt = np.zeros((t, b, L, L, 2), np.float32)
   gt[..., 1] = 1.0
   gt[:, :, 3:6, :, 0] = 1.0
+  # The target is defined on the anticipation region R of the depth, as the rollouts'
+  # targets are (`registration.anticipation_target`); the mapper reports nothing outside R.
+  region = np.asarray(jax.vmap(jax.vmap(
+      lambda d: projection.anticipation_region(d, cam, local)))(depth)).astype(np.float32)
+  gt *= region[..., None]
   s = dict(rgb=rng.integers(0, 256, (t, b, side, side, 3), dtype=np.uint8), depth=depth,
-           gt_local=gt, gt_mask=np.ones((t, b, L, L), np.float32), prev_local=proj,
+           gt_local=gt, gt_mask=region, prev_local=proj,
            sensor_delta=np.tile(np.float32([0.25, 0, 0]), (t, b, 1)),
            true_delta=np.tile(np.float32([0.22, 0.02, 0.03]), (t, b, 1)),
            pose_valid=np.ones((t, b), np.float32))
@@ -41,11 +50,11 @@ def test_update_lowers_loss_on_a_fixed_batch():
   models, state = train.create(jax.random.key(0), mcfg, pcfg)
   update = job.make_update(models, train.TrainConfig(), batch_size=2)
   losses = []
-  for i in range(6):
+  for i in range(8):
     state, m = update(state, samples, jax.random.key(i))
     assert m["loss"].shape == (2,) and bool(np.all(m["params_finite"]))
     losses.append(float(np.mean(m["loss"])))
-  assert int(state.step) == 12
+  assert int(state.step) == 16
   assert losses[-1] < 0.85 * losses[0], losses
   assert update._cache_size() == 1
 
@@ -74,7 +83,6 @@ def test_end_to_end_run_logs_validates_and_checkpoints(first_run):
   assert [r["step"] for r in rows if "train/steps_per_s" in r] == [4]
   assert summary["train/steps_per_s"] > 0 and summary["train/first_call_s"] > 0
   assert [r["step"] for r in rows if "val/mapper_iou" in r] == [4]
-  import os
   assert os.listdir(f"{workdir}/tb")  # TensorBoard events written
   assert os.path.getsize(f"{workdir}/curves.png") > 0   # the run's learning curves
 
@@ -83,8 +91,43 @@ def test_wrong_model_for_checkpoint_fails_clearly(first_run):
   workdir, _ = first_run
   cfg = config_lib.load_config(TINY, SHORT + ["--config.mapper.width=0.25"])
   with pytest.raises(ckpt_lib.CheckpointMismatchError,
-                     match=r"(?s)params/mapper/.*checkpoint shape.*model shape.*Fix: build"):
+                     match=r"mapper\.width is 0\.125 there, 0\.25 now.*Fix: resume with "
+                           r"--config\.mapper\.width=0\.125 \(the checkpoint's values\)"):
     job.train(cfg, workdir, progress=False)
+  # The cell size changes no shape, yet it is another model: refused by name too.
+  cfg = config_lib.load_config(TINY, SHORT + ["--config.local.cell_size=0.1",
+                                             "--config.total_steps=6"])
+  with pytest.raises(ckpt_lib.CheckpointMismatchError) as err:
+    job.train(cfg, workdir, progress=False)
+  msg = str(err.value)
+  assert "mapper.local.cell_size is 0.05 there, 0.1 now" in msg
+  assert "pose.local.cell_size is 0.05 there, 0.1 now" in msg
+  assert "Fix: resume with --config.local.cell_size=0.05 (the checkpoint's values)" in msg
+
+
+def test_interrupted_and_resumed_equals_uninterrupted(first_run, tmp_path):
+  # The first run went 0 -> 4 (checkpoints at 2 and 4). A run killed after its step-2
+  # checkpoint had logged step 4 but not saved it: that is the first run without the
+  # checkpoints after 2. Resumed, it must reach the first run's step 4 bit for bit: the
+  # rollout's env state is in the checkpoint and every key derives from (seed, step).
+  import shutil
+  workdir = str(tmp_path / "killed")
+  shutil.copytree(first_run[0], workdir)
+  for step in os.listdir(f"{workdir}/checkpoints"):
+    if step.isdigit() and int(step) > 2:
+      shutil.rmtree(f"{workdir}/checkpoints/{step}")
+  summary = job.train(config_lib.load_config(TINY, SHORT), workdir, progress=False)
+  assert summary["step"] == 4
+  want = ckpt_lib.Checkpointer(first_run[0]).restore_raw(4)
+  got = ckpt_lib.Checkpointer(workdir).restore_raw(4)
+  assert set(got) == set(want) and any(k.startswith("rollout/") for k in got)
+  for k in want:   # parameters, Adam moments, the env / policy state of the rollout
+    np.testing.assert_array_equal(got[k], want[k], err_msg=k)
+  rows = read_jsonl(f"{workdir}/metrics.jsonl")
+  first = read_jsonl(f"{first_run[0]}/metrics.jsonl")
+  assert [r["step"] for r in rows if "train/loss" in r] == [2, 4]   # step 4 once
+  for k in ("train/loss", "train/pose/loss"):
+    assert ([r[k] for r in rows if k in r][:2] == [r[k] for r in first if k in r][:2]), k
 
 
 def test_resume_then_nan_stops_and_keeps_last_good_checkpoint(first_run):
@@ -96,8 +139,11 @@ def test_resume_then_nan_stops_and_keeps_last_good_checkpoint(first_run):
   cfg = config_lib.load_config(TINY, SHORT + ["--config.total_steps=6"])
   models, fresh = train.create(jax.random.key(0), *[job.build_configs(cfg)[k]
                                                      for k in ("mapper", "pose")])
-  restored = ckpt_lib.Checkpointer(workdir).restore(fresh)
-  assert int(restored.step) == 4
+  ck = ckpt_lib.Checkpointer(workdir)
+  restored = ckpt_lib.restore_like(ck, 4, {"step": fresh.step, "params": fresh.params,
+                                           "opt_state": fresh.opt_state})
+  ck.close()
+  assert int(restored["step"]) == 4
   for path, x in ckpt_lib.flatten(restored).items():
     np.testing.assert_array_equal(np.asarray(x), saved[path])
   summary = job.train(cfg, workdir, progress=False)
@@ -116,13 +162,32 @@ def test_resume_then_nan_stops_and_keeps_last_good_checkpoint(first_run):
                                              "--config.optim.learning_rate=inf"])
   with pytest.raises(FloatingPointError,
                      match=r"(?s)non-finite loss or parameters at step 7.*NOT saved.*"
-                           r"checkpoints/6.*learning_rate"):
+                           r"checkpoints/6.*learning_rate or set optim.max_grad_norm"):
     job.train(bad, workdir, progress=False)
   ck = ckpt_lib.Checkpointer(workdir)
   assert ck.all_steps() == [2, 4, 6]
   for path, x in ck.restore_raw().items():
     np.testing.assert_array_equal(x, good[path])
   ck.close()
+  # The advice works: with clipping on (the optimiser state keeps its structure), the same
+  # workdir resumes from the last good checkpoint.
+  fixed = config_lib.load_config(TINY, SHORT + ["--config.total_steps=8",
+                                               "--config.optim.max_grad_norm=1.0"])
+  assert job.train(fixed, workdir, progress=False)["step"] == 8
+
+
+def test_clipping_on_or_off_keeps_the_optimiser_tree_and_off_is_exact():
+  params = {"w": jnp.arange(6.0).reshape(2, 3), "b": jnp.ones(3)}
+  grads = jax.tree.map(lambda x: 0.3 * x - 0.1, params)
+  off = train.make_optimizer(train.TrainConfig(max_grad_norm=None))
+  on = train.make_optimizer(train.TrainConfig(max_grad_norm=1.0))
+  assert jax.tree.structure(off.init(params)) == jax.tree.structure(on.init(params))
+  import optax
+  adam = optax.adam(train.TrainConfig().learning_rate)
+  u_off, _ = off.update(grads, off.init(params), params)
+  u_adam, _ = adam.update(grads, adam.init(params), params)
+  for a, b in zip(jax.tree.leaves(u_off), jax.tree.leaves(u_adam)):   # inf clipping = none
+    np.testing.assert_array_equal(a, b)
 
 
 def test_max_seconds_stops_validates_and_saves(first_run, tmp_path):
@@ -154,7 +219,7 @@ def test_ship_mapper_keeps_only_parameters_and_loads(first_run, tmp_path):
   assert set(shipped) == {k for k in raw if k.startswith("params/")}
   for k, x in shipped.items():
     np.testing.assert_array_equal(x, raw[k])
-  map_fn, pose_fn, params, side = ckpt_lib.load_mapping_models(out)
+  map_fn, pose_fn, params, side = load_mapping_models(out)
   assert side["mapper"]["local"]["size"] == 41
   manifest = json.load(open(f"{out}/MANIFEST.json"))
   assert manifest["commit"] == "abc" and manifest["step"] == step
