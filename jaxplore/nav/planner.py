@@ -62,21 +62,23 @@ wavefront step's (2,177 vs 55 bytes per cell, both counted the same way, each st
 counted). On the 64 apartment plans of `jaxplore bench planner` (crop 256) the batch needed
 14 sweeps against 328 wavefront steps, so a sweep would have to cost < 23 wavefront steps
 to win; it costs ~40 (more, counting the wavefront's cached stencil reads as the one read
-they are), and it cannot stop at the goal's certificate. The CPU agrees (bench rows).
+they are), and it cannot stop at the goal's certificate. On the CPU it is 3.4x slower at
+batch 64 and 8x at batch 1 (benchmarks/results/planner.csv).
 
 Cost per plan (wavefront): iterations x crop^2 cell updates, iterations ~ d(agent, goal) /
-cell_size rounded up to `unroll` (a 5 m path: ~100 steps; crop 256: 65,536 cells, 8 bytes
-each per step, ~52 MB of memory traffic per plan). The batch runs its slowest plan's steps:
-~300-500 at crop 256 in the small apartments (bench), so B = 1024 moves ~170-270 GB, an
-estimated 60-100 ms on an H100's ~3 TB/s (not measured here: no GPU run in this change).
-Plus once per plan: the dilation (a 37-cell disc over a (crop + 6)^2 bool window), two
-argmins over the crop (goal snapping, fallback), the predecessor pass, the doubling
-gathers, a path_cells-step walk, and the local-goal field (local_window^2 cells, ~100
-steps: ~1/10 of a crop-256 step each). So the navigator cannot re-plan every step at
-20,000 frames/s with B = 1024 (a step has ~51 ms for everything); re-planning every k = 25
-steps (with each new global goal) costs ~2.4-4 ms a step, and the local-goal field serves
-the local reward in between. A lower `max_iterations` bounds a batch's cost outright.
-`jaxplore bench planner` measures plans/s (CPU rows in benchmarks/results/planner.csv).
+cell_size rounded up to `unroll` (a 5 m path: ~100 steps; crop 256: 65,536 cells, ~9 bytes
+each per step, ~59 MB of memory traffic per plan). A batch runs its slowest plan's steps:
+328 for 64 and 360 for 1,024 plans at crop 256 in the small apartments (bench; means 150
+and 142), so B = 1024 moves ~217 GB, an estimated ~70 ms (~15,000 plans/s) at an H100's
+~3 TB/s: an estimate, no GPU ran this code. Plus once per plan: the dilation (a 37-cell
+disc over a (crop + 6)^2 bool window), two argmins over the crop (goal snapping,
+fallback), the predecessor pass, ~11 doubling gathers, a path_cells-step walk, and the
+local-goal field (local_window^2 cells, ~100 steps: 1/16 of a crop-256 step each). So the
+navigator cannot re-plan every step at 20,000 frames/s with B = 1024 (a step has ~51 ms for
+everything): re-planning every k = 25 steps (with each new global goal) costs ~3 ms a step,
+with `advance` moving the local goal along the stored 160-cell path in between (a
+local-window field each step). A lower `max_iterations` bounds a batch's cost outright.
+CPU rows: benchmarks/results/planner.csv (`jaxplore bench planner`).
 
 Goals that cannot be reached (rule, tested). The goal g (after the crop rule) is first
 snapped to the traversable cell of the crop nearest to it in Euclidean distance (g itself if
@@ -426,6 +428,7 @@ def init_field(free: jax.Array, source: jax.Array) -> jax.Array:
 
 
 def _reached(x):
+  """BLOCKED (negative) -> inf: the encoding inside the relaxation loop."""
   return jnp.where(x < 0, INF, x)
 
 
