@@ -110,3 +110,28 @@ def test_loading_a_checkpoint_of_another_kind_names_the_right_workdir(tmp_path):
   with pytest.raises(ckpt_lib.CheckpointMismatchError,
                      match=r"not a captioner.*jaxplore train captioner"):
     load_captioner(str(tmp_path))
+
+
+def test_no_library_module_imports_the_training_jobs():
+  # Inference lives with the models (mapping.load, caption.load): only train/ and the CLI
+  # import train/, and jaxplore/checkpoint.py imports nothing of jaxplore (ast, not grep:
+  # command names such as `jaxplore train mapper` in messages are not imports).
+  import ast
+  root = os.path.dirname(os.path.dirname(os.path.abspath(ckpt_lib.__file__)))
+  offenders = []
+  for dirpath, _, files in os.walk(os.path.join(root, "jaxplore")):
+    for name in files:
+      if not name.endswith(".py"):
+        continue
+      path = os.path.join(dirpath, name)
+      rel = os.path.relpath(path, root)
+      tree = ast.parse(open(path).read())
+      mods = [f"{n.module}.{a.name}" if n.module == "jaxplore" else n.module or ""
+              for n in ast.walk(tree) if isinstance(n, ast.ImportFrom) for a in n.names]
+      mods += [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names]
+      if rel == os.path.join("jaxplore", "checkpoint.py"):
+        offenders += [(rel, m) for m in mods if m.split(".")[0] == "jaxplore"]
+      elif not (rel.startswith(os.path.join("jaxplore", "train")) or rel == "jaxplore/cli.py"):
+        offenders += [(rel, m) for m in mods if m == "jaxplore.train"
+                      or m.startswith("jaxplore.train.")]
+  assert not offenders, offenders
