@@ -1,0 +1,47 @@
+"""The shipped mapper retrained on the Occupancy-Anticipation target (jaxplore issue 16), one H100.
+
+    jaxplore train mapper --config configs/mapper/anticipation.py --workdir runs/mapper-antic
+    python scripts/ship_mapper.py --workdir runs/mapper-antic --out weights/mapper \
+        --command "jaxplore train mapper --config configs/mapper/anticipation.py ..."
+    python scripts/eval_outside.py --checkpoint runs/mapper-antic --pose true,deployed
+    python scripts/eval_outside.py --checkpoint none,runs/mapper-antic --family large \
+        --split test --episodes 8 --steps 1000 --pose true
+
+configs/mapper/half.py (the paper's layout at width 0.5, L = 101, 64 robots on 64 small train
+apartments, 16 Adam steps of 64 per rollout, lr 1e-3, obstacle cells x3 in the BCE, the
+scan-matching pose estimator at its fixed temperature) with its training target replaced:
+the rollouts' samples carry `registration.anticipation_target` (the true occupancy at the
+true pose inside the camera's FOV wedge up to the window's forward edge, walls ignored, plus
+the depth projection, dilated by 4 cells, in front of the robot; (1, 0) "not free, not
+explored" beyond the apartment's walls) and its mask, the loss is masked to that region
+(`mapper.mapper_loss`), and the mapper reports "unknown" outside it (`MapperConfig.
+mask_output`, the default). The same budget as the shipped run: a wall-clock budget
+(max_seconds) ends the run, compile included.
+Expected time: under 8 minutes of wall clock on one H100: 390 s of training (compile of the
+rollout and the update included) plus startup, the final validation and the checkpoint.
+Expected steps: about 5,000 Adam steps of 64 (the half-width run did 13.4 steps/s of 64 on
+an H200 over 300 s, compile included; the H100 rate is not measured).
+Expected result: not measured at this budget. The criteria (issue 16): < 2 m² predicted
+free outside the apartment's footprint on explore's default episode (small/val/0, 300
+steps), < 5 % of the predicted free area outside on the test episodes of both families,
+IoU and Acc above the projection's at the same pose. The shipped whole-window weights
+(weights/mapper/, half.py's run) give 29.0 m² (30 %) free outside there at the true pose,
+with the mapper's output masked to its region (`mask_output`; 41 m² before, issue 16).
+Measured on the CPU at tiny scale (/tmp script of the issue-16 helper: width 0.125, L = 101,
+4 small train apartments, 320 Adam steps of 8, 7.5 min on 2 shared cores), the default
+episode at the true pose, `scripts/eval_outside.py --pose true`:
+  target          IoU    Acc m²  free outside m² (% of free)  occupied outside m²  IoU window
+  whole window    0.482  70.8    74.2 (51 %)                  2.5                  0.304
+  anticipation    0.536  65.1     0.4 (0.8 %)                22.4                  0.432
+  projection      0.482  61.5     0.0 (0 %)                   0.0                  0.482
+(the small mapper's explored channel is soft beyond the walls, so what leaks there is
+called occupied, not free: the outside (1, 0) target keeps such cells off the free map).
+"""
+from jaxplore.train.config import load_base
+
+
+def get_config():
+  c = load_base(__file__, "half.py")
+  # Everything else is half.py's: the target change is in the data (train/mapper_data.py)
+  # and in the loss, not in a config value.
+  return c.lock()
