@@ -10,7 +10,7 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
 
 EXPLORE_FLAGS = ("family", "split", "index", "steps", "seed", "noise", "frame_every", "out",
-                 "mapper_checkpoint", "pose_input", "captioner_checkpoint")
+                 "mapper_checkpoint", "pose_input", "captioner_checkpoint", "speaker")
 DEFAULT_EXPLORE_CONFIG = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(
     __file__))), "configs", "explore", "default.py")
 
@@ -96,6 +96,43 @@ def _evaluate_mapper(a):
   common.finish(rows, command, a.csv, print_json=False)
 
 
+EPISODES_FLAGS = ("agent", "family", "split", "first_index", "episodes", "steps", "seed",
+                  "noise", "chunk", "camera_size", "captioner_checkpoint", "beam",
+                  "caption_batch", "out")
+DEFAULT_EPISODES_CONFIG = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(
+    __file__))), "configs", "episodes", "default.py")
+
+
+def _evaluate_episodes(a):
+  """`evaluate episodes`: configs/episodes/default.py (or --config), --config.KEY=VALUE, then
+  flags; prints the table, appends its rows to --csv and a throughput row to
+  --throughput-csv (bench.common.finish: date, commit, command)."""
+  import dataclasses
+  from jaxplore.bench import common
+  from jaxplore.eval import episodes as ev
+  from jaxplore.train import config as config_lib
+  path = a.config or (DEFAULT_EPISODES_CONFIG if os.path.isfile(DEFAULT_EPISODES_CONFIG)
+                      else None)
+  if path is not None:
+    values = config_lib.load_config(path, a.overrides).to_dict()
+  else:  # an installed package without the repo's configs/: the same defaults
+    values = config_lib.apply_overrides(
+        __import__("ml_collections").ConfigDict(dataclasses.asdict(ev.EpisodesEvalConfig())),
+        a.overrides).to_dict()
+  values.update({k: getattr(a, k) for k in EPISODES_FLAGS if getattr(a, k) is not None})
+  values["speakers"] = tuple(a.speakers or values.get("speakers") or ())
+  cfg = ev.EpisodesEvalConfig(**values)
+  result = ev.evaluate_episodes(cfg)
+  print("\n" + result["table"])
+  print(f"per-episode JSON: {result['out']}")
+  command = ("jaxplore evaluate episodes " + " ".join(
+      f"--{k.replace('_', '-')}={getattr(cfg, k)}" for k in EPISODES_FLAGS if k != "out")
+      + "".join(f" --speaker={s}" for s in cfg.speakers))
+  common.finish(result["rows"], command, a.csv, print_json=a.json)
+  if a.throughput_csv or a.json:
+    common.finish([ev.throughput_row(result)], command, a.throughput_csv, print_json=a.json)
+
+
 def _plot_curves(a):
   from jaxplore.report import curves
   keys = [k for k in a.keys.split(",") if k]
@@ -155,8 +192,13 @@ def main(argv=None):
                       "else the local maps")
   e.add_argument("--captioner-checkpoint", default=None, metavar="DIR",
                  help="captioner weights (a `jaxplore train captioner` workdir) to caption the "
-                      "view every 25 steps; 'auto' (default) uses weights/captioner/ if it holds "
-                      "a checkpoint; 'none' explores without captions")
+                      "views the speaker chooses; 'auto' (default) uses weights/captioner/ if "
+                      "it holds a checkpoint; 'none' explores without captions")
+  e.add_argument("--speaker", default=None, metavar="NAME[:THRESHOLD]",
+                 help="the speaker policy that decides when to caption (speaker.parse_speaker: "
+                      "always, depth:2.0, objects:1, activation:VALUE, novelty, "
+                      "novelty:min_new=1,min_depth=1.0; default: the best by ED-S in "
+                      "benchmarks/results/table34.csv)")
   e.set_defaults(fn=_explore, overrides=[])
 
   s = sub.add_parser("scene", help="write an apartment's floor plan and rendered views")
@@ -258,6 +300,44 @@ def main(argv=None):
   em.add_argument("--csv", default=None, help="append one row per pipeline to this CSV")
   em.set_defaults(fn=_evaluate_mapper)
 
+  ee = evsub.add_parser("episodes", help="the speaker policies scored by the episode "
+                        "description metrics (Loq, Cov, Div, CLIP-S, ED-S: Tables 3/4) over one "
+                        "batched rollout (eval/episodes.py)",
+                        epilog="Defaults come from configs/episodes/default.py (--config FILE "
+                        "for another); flags and --config.KEY=VALUE override it.")
+  ee.add_argument("--config", default=None, metavar="FILE",
+                  help="episodes config file (default configs/episodes/default.py)")
+  ee.add_argument("--agent", default=None, help="the agent (eval.episodes.AGENTS: scripted)")
+  ee.add_argument("--speaker", dest="speakers", action="append", default=None,
+                  metavar="NAME[:ARGS]",
+                  help="a speaker spec, repeatable (speaker.parse_speaker: always, depth:1.5, "
+                       "objects:2, activation:paper5.0, activation:q0.5, novelty, "
+                       "novelty:min_new=1,min_depth=1.0); default: the table's rows")
+  ee.add_argument("--family", default=None, choices=["small", "large"])
+  ee.add_argument("--split", default=None, choices=["train", "val", "test"])
+  ee.add_argument("--first-index", type=int, default=None, help="first apartment index (0)")
+  ee.add_argument("--episodes", type=int, default=None, help="apartments, one episode each (4)")
+  ee.add_argument("--steps", type=int, default=None, help="actions per episode (1000)")
+  ee.add_argument("--seed", type=int, default=None, help="PRNG seed (0)")
+  ee.add_argument("--noise", type=float, default=None, help="actuation/odometry noise scale (1)")
+  ee.add_argument("--chunk", type=int, default=None, help="steps per compiled scan (50)")
+  ee.add_argument("--camera-size", type=int, default=None,
+                  help="square camera side in pixels (0 = the env's 128)")
+  ee.add_argument("--captioner-checkpoint", default=None, metavar="DIR",
+                  help="'auto' (weights/captioner/) or a `jaxplore train captioner` workdir")
+  ee.add_argument("--beam", type=int, default=None, help="beam size (1 = greedy; default 1)")
+  ee.add_argument("--caption-batch", type=int, default=None,
+                  help="views per CLIP / decoder call (64)")
+  ee.add_argument("--out", default=None,
+                  help="folder for the per-episode JSON (default runs/episodes-<family>-"
+                       "<split>-<time>)")
+  ee.add_argument("--csv", default=None, help="append the table's rows to this CSV")
+  ee.add_argument("--throughput-csv", default=None,
+                  help="append one throughput row (episodes/s, captions/s) to this CSV")
+  ee.add_argument("--json", action="store_true",
+                  help="print the rows and the throughput row as JSON")
+  ee.set_defaults(fn=_evaluate_episodes, overrides=[])
+
   pl = sub.add_parser("plot", help="pictures of finished runs (curves: learning curves)")
   plsub = pl.add_subparsers(dest="picture", required=True)
   pc = plsub.add_parser("curves", help="the metrics.jsonl of training runs as one PNG: a "
@@ -329,7 +409,8 @@ def main(argv=None):
   a, unknown = p.parse_known_args(argv)
   if unknown:
     if getattr(a, "fn", None) not in (_explore, _train_mapper, _train_clip,
-                                      _train_captioner, _train_navigator) or any(
+                                      _train_captioner, _train_navigator,
+                                      _evaluate_episodes) or any(
         not u.startswith("--config.") for u in unknown):
       p.error(f"unrecognized arguments: {' '.join(unknown)}")
     a.overrides = unknown

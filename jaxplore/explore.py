@@ -1,6 +1,7 @@
-"""`jaxplore explore`: one agent explores one apartment, maps it; writes a report folder.
+"""`jaxplore explore`: one agent explores one apartment, maps it, describes it; writes a report.
 
     jaxplore explore [--config configs/explore/default.py] [--steps 300] [--config.key=value]
+    jaxplore explore --speaker depth:2.0          # another speaker policy
 
 The agent (`nav.rollout`) is the scripted depth explorer mapping as it goes with the
 pipeline `--mapper-checkpoint` selects (`mapping.pipelines`: the shipped neural mapper and
@@ -8,6 +9,14 @@ pose estimator by default), plus the oracle map (true depth at the TRUE pose, th
 reference for "area seen"). Each chunk of `chunk` steps is one compiled `lax.scan`
 (compiled once, reused for every chunk); the host loop between chunks only moves outputs
 to the host for the progress bar, the captions and the report.
+
+Speaking: after each chunk the speaker policy (`--speaker`, `speaker.parse_speaker`) runs on
+device over the chunk's recorded speaker inputs (`speaker.speak_over`, its state carried
+from chunk to chunk, so the decisions are those of one per-step pass); the views it chose go
+through CLIP + the captioner in fixed-size batches (`caption.live.LiveCaptioner`) and each
+caption is printed as it is spoken. At the end the episode's Cov / Div / Loq / CLIP-S / ED-S
+(`eval.episode`) enter episode.json and the report, with the map of where each caption was
+said and the episode's MP4.
 """
 from __future__ import annotations
 
@@ -21,12 +30,19 @@ import jax.numpy as jnp
 import numpy as np
 from tqdm import tqdm
 
+from jaxplore import speaker as speaker_lib
 from jaxplore.caption import live
+from jaxplore.eval import episode as episode_lib
+from jaxplore.eval import episodes as episodes_eval
 from jaxplore.eval import mapper as mapper_eval
 from jaxplore.mapping import pipelines, registration
 from jaxplore.nav import rollout
 from jaxplore.scenes import generate
 from jaxplore.sim.env import EnvConfig, LocoBotEnv, NoiseConfig
+
+
+# The best speaker by ED-S in benchmarks/results/table34.csv (small/val and large/test).
+DEFAULT_SPEAKER = "novelty"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -43,9 +59,13 @@ class ExploreConfig:
   chunk: int = 25          # steps per compiled scan
   # "auto" | "none" | "scan-match" | a `jaxplore train mapper` workdir (mapping.pipelines).
   mapper_checkpoint: str = "auto"
-  # Captions of the view at the end of every chunk until the speaker policies exist:
   # "auto" uses weights/captioner/ if it holds a checkpoint, "none" none, else a workdir.
   captioner_checkpoint: str = "auto"
+  # The speaker policy (`speaker.parse_speaker` spec): the best by ED-S of
+  # benchmarks/results/table34.csv on both families.
+  speaker: str = DEFAULT_SPEAKER
+  caption_batch: int = 8   # views per CLIP / decoder call (one compiled shape)
+  video: bool = True       # write episode.mp4
   # What a checkpoint's pose estimator sees (`pipelines.select_mapping`): auto | local |
   # projection.
   pose_input: str = "auto"
@@ -59,6 +79,37 @@ class ExploreConfig:
       raise ValueError(f"--steps={self.steps} must be >= 1")
     if self.chunk < 1 or self.frame_every < 1:
       raise ValueError("--chunk and --frame-every must be >= 1")
+    if self.caption_batch < 1:
+      raise ValueError(f"--config.caption_batch={self.caption_batch} must be >= 1")
+    make_speaker(self.speaker, self.family)
+
+
+def make_speaker(spec: str, family: str) -> speaker_lib.Speaker:
+  """The `--speaker` policy. The activation speaker takes a raw threshold on our encoder's
+  scale here: its relative forms (qP, paperA) are quantiles of an episode set's activations,
+  which one live episode does not have before it speaks."""
+  name, _, arg = "".join(str(spec).split()).partition(":")
+  if name.lower() == "activation" and (arg.startswith("q") or arg.startswith("paper")):
+    raise ValueError(
+        f"--speaker={spec}: explore speaks as it goes, so the activation speaker needs a raw "
+        "threshold on our encoder's scale, e.g. activation:-0.06 (benchmarks/results/"
+        "table34.csv's activation rows give the calibrated value of each paper A per family)")
+  try:
+    return speaker_lib.parse_speaker(spec, family)
+  except ValueError as err:
+    raise ValueError(f"--speaker: {err}") from None
+
+
+def _speaker_record(image_size: int):
+  """Per-step outputs of the speaker and the report, besides `record_poses`: the eval job's
+  (`eval.episodes.record_views`: view at the CLIP's size, mean depth, visible fractions,
+  room, pose, area) and the full-size RGB view for the video."""
+  views = episodes_eval.record_views(image_size)
+
+  def record(prev, new):
+    return {**mapper_eval.record_poses(prev, new), **views(prev, new),
+            "rgb": new.env.obs["rgb"]}
+  return record
 
 
 def explore(cfg: ExploreConfig) -> dict:
@@ -75,21 +126,48 @@ def explore(cfg: ExploreConfig) -> dict:
   state = jax.jit(functools.partial(rollout.reset, agent))(
       k_reset, key, jax.tree.map(jnp.asarray, scene), params)
   start_pose = np.asarray(state.env.pose)
-  run = jax.jit(functools.partial(rollout.rollout, agent, steps=cfg.chunk,
-                                  record=mapper_eval.record_poses), donate_argnums=0)
   captioner_path = live.resolve(cfg.captioner_checkpoint)
-  speaker = live.LiveCaptioner(captioner_path, batch=1) if captioner_path else None
-  captions = []
+  captioner = (live.LiveCaptioner(captioner_path, batch=cfg.caption_batch)
+               if captioner_path else None)
+  speaker = make_speaker(cfg.speaker, cfg.family)
+  if speaker.needs_activation and captioner is None:
+    raise ValueError(f"--speaker={cfg.speaker} reads our CLIP's activation: it needs the "
+                     "captioner's CLIP (--captioner-checkpoint auto or a workdir)")
+  image_size = captioner.image_size if captioner is not None else 64
+  run = jax.jit(functools.partial(rollout.rollout, agent, steps=cfg.chunk,
+                                  record=_speaker_record(image_size)), donate_argnums=0)
+  speak = jax.jit(lambda st, x, k: speaker_lib.speak_over(speaker, x, k, st))
+  sp_state, sp_key = speaker.init(), jax.random.fold_in(key, 7)
+  inst_cat = np.asarray(scene.instance_category)
+  captions, embeddings = [], []
+
+  def say(i: int, o: dict) -> None:
+    """Runs the speaker over chunk i's steps and captions the views it chose."""
+    nonlocal sp_state
+    act = captioner.activation(o["frame"]) if speaker.needs_activation else None
+    inputs = jax.tree.map(lambda x: x[0], episodes_eval.speaker_inputs(
+        jax.tree.map(lambda x: x[None], o), inst_cat[None],
+        None if act is None else act[None]))
+    spoke, sp_state = speak(sp_state, inputs, jax.random.fold_in(sp_key, i))
+    steps = i * cfg.chunk + np.arange(1, cfg.chunk + 1)
+    idx = np.flatnonzero(np.asarray(spoke) & (steps <= cfg.steps))
+    if captioner is None or len(idx) == 0:
+      captions.extend(dict(step=int(steps[j]), caption="", pose=o["pose"][j].tolist(),
+                           rgb=o["rgb"][j]) for j in idx)
+      return
+    feats = captioner.encode(o["frame"][idx])
+    embeddings.append(feats.embedding)
+    for j, text in zip(idx, captioner.captions(feats.grid)):
+      captions.append(dict(step=int(steps[j]), caption=text, pose=o["pose"][j].tolist(),
+                           rgb=o["rgb"][j], relevant=episodes_eval.relevant_names(
+                               o["visible_fraction"][j], inst_cat)))
+      tqdm.write(f"step {int(steps[j])}: {text}")
 
   def observe(step, obs):
-    frame = dict(step=step, **{k: np.asarray(v) for k, v in obs.items()})
-    if speaker is not None:
-      frame["caption"] = speaker(frame["rgb"][None])[0]
-      captions.append(dict(step=step, caption=frame["caption"]))
-      tqdm.write(f"step {step}: {frame['caption']}")
-    return frame
+    return dict(step=step, **{k: np.asarray(v) for k, v in obs.items()})
 
   outs, frames = [], [observe(0, state.env.obs)]
+  views0 = np.asarray(state.env.obs["rgb"])
   n_chunks = -(-cfg.steps // cfg.chunk)
   compile_s = None
   with tqdm(total=n_chunks * cfg.chunk, desc="exploring", unit="step") as bar:
@@ -98,9 +176,10 @@ def explore(cfg: ExploreConfig) -> dict:
       o = jax.device_get(o)
       if compile_s is None:
         compile_s = time.time() - t0
-      outs.append(o)
+      outs.append({k: v for k, v in o.items() if k != "frame"})
+      say(i, o)
       step = (i + 1) * cfg.chunk
-      if speaker is not None or step // cfg.frame_every > (step - cfg.chunk) // cfg.frame_every:
+      if step // cfg.frame_every > (step - cfg.chunk) // cfg.frame_every:
         frames.append(observe(step, state.env.obs))
       bar.update(cfg.chunk)
       bar.set_postfix(area=f"{o['area'][-1]:.1f}m²")
@@ -118,8 +197,11 @@ def explore(cfg: ExploreConfig) -> dict:
   mm = jax.tree.map(float, jax.device_get(mm))
   est_err = mapper_eval.pose_errors(traj["estimate"], traj["true"])
   odo_err = mapper_eval.pose_errors(traj["odometry"], traj["true"])
+  description = _describe(captioner, captions, embeddings, scene, cfg.steps,
+                          float(o["area"][-1]) / inside)
   summary = dict(
       scene=f"{cfg.family}/{cfg.split}/{cfg.index}", agent="scripted depth explorer",
+      rooms=episodes_eval.scene_landmarks(scene)["rooms"],
       steps=int(cfg.steps), collisions=int(o["collided"].sum()),
       area_seen_m2=round(float(o["area"][-1]), 3),
       area_seen_percent=round(100.0 * float(o["area"][-1]) / inside, 2),
@@ -140,12 +222,44 @@ def explore(cfg: ExploreConfig) -> dict:
       * (2 if pipeline.cfg.pose_input == "projection" else 1),
       wall_seconds=round(wall, 2), compile_and_first_chunk_seconds=round(compile_s, 2),
       device=jax.devices()[0].device_kind,
-      captioner=captioner_path or "none (no captioner weights)", captions=captions)
+      captioner=captioner_path or "none (no captioner weights)",
+      speaker=speaker.spec, **description,
+      captions=[{k: v for k, v in c.items() if k != "rgb"} for c in captions])
   from jaxplore.report.episode import mapping_section, write_report
   os.makedirs(out, exist_ok=True)
   section = mapping_section(out, np.asarray(registration.decode_map(pred_map)),
                             np.asarray(gt_map), traj, pipeline.cfg.global_.cell_size, summary)
+  views = (np.concatenate([views0[None], o["rgb"]]) if cfg.video else None)
   report = write_report(out, scene, summary, poses, o["area"], frames,
-                        env.config.camera.max_depth, extra_sections=[section])
+                        env.config.camera.max_depth, extra_sections=[section],
+                        captions=captions, views=views)
   summary["report"] = report
   return summary
+
+
+def _describe(captioner, captions: list[dict], embeddings: list[np.ndarray], scene,
+              steps: int, area_share: float) -> dict:
+  """The episode's description metrics (`eval.episode`); fills each caption's nouns and
+  CLIP-S in place. Without a captioner the speaker's decisions still give Loq."""
+  land = episodes_eval.scene_landmarks(scene)
+  texts = [c["caption"] for c in captions]
+  if captioner is not None and captions:
+    from jaxplore.eval import nouns as nouns_lib
+    scores = captioner.clip_s(np.concatenate(embeddings), texts)
+    for c, n, sc in zip(captions, nouns_lib.nouns_batch(texts), scores):
+      c.update(nouns=list(n.landmarks), clip_s=round(float(sc), 4))
+  caps = [episode_lib.Caption(step=c["step"], text=c["caption"], nouns=c.get("nouns", []),
+                              relevant=c.get("relevant", []), clip_s=c.get("clip_s", 0.0))
+          for c in captions]
+  m = episode_lib.episode_metrics(episode_lib.Episode(
+      steps=steps, captions=caps if captioner is not None else [], objects=land["objects"],
+      rooms=land["rooms"], area_seen=min(max(area_share, 0.0), 1.0),
+      activations=len(captions)))
+  named = sorted({n for c in caps for n in c.nouns})
+  o = episode_lib.landmarks(land["objects"], land["rooms"])
+  return {"captions_spoken": len(captions), "Loq_percent": round(100 * m["Loq"], 2),
+          "Cov": round(m["Cov"], 4), "Div": round(m["Div"], 4), "CLIP-S": round(m["CLIP-S"], 4),
+          "landmark_IoU": round(m["IoU"], 4), "ED-S": round(m["ED-S"], 4),
+          "landmarks_named": [n for n in named if n in o],
+          "landmarks_named_not_present": [n for n in named if n not in o],
+          "landmarks_total": len(o)}

@@ -1,5 +1,12 @@
-"""The episode report: `report.html` with the floor plan and trajectory, explored area over
-time and sample RGB / depth / semantic frames, plus the PNGs it shows (host side, matplotlib)."""
+"""The episode report: `report.html`, a page for a person, plus the pictures it shows and the
+episode's MP4 (host side: matplotlib, PIL, ffmpeg).
+
+The page reads top-down: a short summary (what was explored, how well it was mapped, what was
+said) with the headline numbers; the pictures (the video beside the map of where each caption
+was said, every caption with its view, the predicted and true maps, the floor plan, the
+explored area over time, sample RGB / depth / semantic frames); the full metric table last.
+`episode.json` next to it holds every value.
+"""
 from __future__ import annotations
 
 import html
@@ -166,44 +173,194 @@ def mapping_section(out_dir: str, pred: np.ndarray, gt: np.ndarray, trajectories
           f'<img src="trajectories.png">')
 
 
-def write_report(out_dir: str, scene: types.Scene, summary: dict, trajectory: np.ndarray,
-                 area_curve: np.ndarray, frames: list[dict], max_depth: float,
-                 extra_sections: list[str] | None = None) -> str:
-  """Writes report.html, episode.json and images into out_dir; returns the report's path.
+def plot_caption_map(path: str, scene: types.Scene, trajectory: np.ndarray,
+                     captions: list[dict], title: str = "") -> None:
+  """Where each caption was said: the apartment (rooms by type), the path, numbered markers.
 
   Args:
-    summary: the episode's metrics (JSON-serialisable) -> episode.json.
-    trajectory: [T, 3] true poses (x, y, yaw).
+    scene: one unbatched scene.
+    trajectory: [T + 1, 3] true world poses (x m, y m, yaw rad).
+    captions: dicts with 'pose' [3] (the robot's pose when it spoke), numbered 1.. in order.
+  """
+  import matplotlib
+  matplotlib.use("Agg")
+  import matplotlib.pyplot as plt
+  from jaxplore.report import video
+
+  apt = video.apartment_image(scene)
+  h, w = apt.rgb.shape[:2]
+  extent = (apt.x0, apt.x0 + w * apt.cell, apt.y1 - h * apt.cell, apt.y1)
+  aspect = h / max(w, 1)
+  fig, ax = plt.subplots(figsize=(6.0, max(3.0, 6.0 * aspect) + 0.4), dpi=110)
+  ax.imshow(apt.rgb, extent=extent, interpolation="nearest")
+  nr = int(np.asarray(scene.num_rooms))
+  for r in range(nr):
+    x0, y0, x1, y1 = np.asarray(scene.room_bounds)[r]
+    t = int(np.asarray(scene.room_type)[r])
+    if t >= 0:
+      ax.text((x0 + x1) / 2, y1 - 0.2, catalog.ROOM_TYPES[t], ha="center", va="top",
+              fontsize=7, color="0.3", style="italic")
+  tr = np.asarray(trajectory)
+  ax.plot(tr[:, 0], tr[:, 1], "-", color="crimson", lw=1.2, alpha=0.8)
+  ax.plot(tr[0, 0], tr[0, 1], "o", color="crimson", ms=5)
+  for k, c in enumerate(captions):
+    x, y, yaw = (float(v) for v in c["pose"][:3])
+    ax.annotate("", xy=(x + 0.45 * np.cos(yaw), y + 0.45 * np.sin(yaw)), xytext=(x, y),
+                arrowprops=dict(arrowstyle="->", color="0.15", lw=1.0))
+    ax.plot(x, y, "o", ms=11, mfc="#ffc800", mec="black", mew=0.8)
+    ax.text(x, y, str(k + 1), ha="center", va="center", fontsize=6.5, weight="bold")
+  ax.set_xlim(extent[0], extent[1]); ax.set_ylim(extent[2], extent[3])
+  ax.set_aspect("equal"); ax.set_xlabel("x (m)"); ax.set_ylabel("y (m)")
+  ax.set_title(title or "Where each caption was said (numbers as in the list)", fontsize=9)
+  fig.tight_layout(); fig.savefig(path); plt.close(fig)
+
+
+def _fmt(summary: dict, key: str, spec: str = "{}", default: str = "?") -> str:
+  v = summary.get(key)
+  return default if v is None else spec.format(v)
+
+
+def summary_html(summary: dict) -> str:
+  """The page's opening: three short paragraphs (explored, mapped, said), in words.
+
+  Reads the keys `jaxplore explore` writes (episode.json); missing ones show as '?' and a
+  paragraph whose subject is absent (no mapper, no speaker) is left out.
+  """
+  g = lambda k, spec="{}": html.escape(_fmt(summary, k, spec))
+  rooms = summary.get("rooms") or []
+  where = html.escape(str(summary.get("scene", "?")))
+  room_txt = f" ({html.escape(', '.join(rooms))})" if rooms else ""
+  paras = [
+      f"<p><b>What was explored.</b> The {html.escape(str(summary.get('agent', 'agent')))} "
+      f"took {g('steps')} steps in apartment {where}{room_txt}, "
+      f"{g('apartment_area_m2', '{:.1f}')} m². It walked {g('path_length_m', '{:.1f}')} m "
+      f"with {g('collisions')} collisions and saw {g('area_seen_m2', '{:.1f}')} m², "
+      f"<b>{g('area_seen_percent', '{:.1f}')} %</b> of the apartment.</p>"]
+  if "map_iou" in summary:
+    paras.append(
+        f"<p><b>How well it was mapped.</b> Mapper: {g('mapper')}. The predicted map's IoU "
+        f"with the ground truth is <b>{g('map_iou', '{:.3f}')}</b> (free "
+        f"{g('map_iou_free', '{:.3f}')}, occupied {g('map_iou_occupied', '{:.3f}')}); "
+        f"{g('map_acc_m2', '{:.1f}')} m² are mapped correctly. The pose estimate ended "
+        f"{g('pose_final_m', '{:.2f}')} m and {g('pose_final_deg', '{:.1f}')}° off the true "
+        f"pose (raw odometry: {g('odometry_final_m', '{:.2f}')} m).</p>")
+  if summary.get("speaker"):
+    n = summary.get("captions_spoken", 0)
+    named = summary.get("landmarks_named") or []
+    if n:
+      said = (f"It spoke <b>{n}</b> times (Loq {g('Loq_percent', '{:.1f}')} % of the steps), "
+              f"naming {html.escape(', '.join(named)) if named else 'no landmark'} "
+              f"({len(named)} of the apartment's {g('landmarks_total')} landmarks). "
+              f"Cov {g('Cov', '{:.3f}')} · Div {g('Div', '{:.3f}')} · CLIP-S "
+              f"{g('CLIP-S', '{:.3f}')} · <b>ED-S {g('ED-S', '{:.4f}')}</b>.")
+    else:
+      said = ("It never spoke: every description metric is 0 (eval.episode's values for an "
+              "episode without captions).")
+    paras.append(f"<p><b>What was said.</b> Speaker <code>{g('speaker')}</code>, captioner "
+                 f"{g('captioner')}. {said}</p>")
+  return "".join(paras)
+
+
+def _cards(summary: dict) -> str:
+  items = [("area seen", _fmt(summary, "area_seen_percent", "{:.1f} %")),
+           ("map IoU", _fmt(summary, "map_iou", "{:.3f}", "–")),
+           ("captions", _fmt(summary, "captions_spoken", "{}", "–")),
+           ("ED-S", _fmt(summary, "ED-S", "{:.4f}", "–"))]
+  return '<div class="cards">' + "".join(
+      f'<div class="card"><div class="v">{html.escape(v)}</div><div class="k">{k}</div></div>'
+      for k, v in items) + "</div>"
+
+
+def write_report(out_dir: str, scene: types.Scene, summary: dict, trajectory: np.ndarray,
+                 area_curve: np.ndarray, frames: list[dict], max_depth: float,
+                 extra_sections: list[str] | None = None, captions: list[dict] | None = None,
+                 views: np.ndarray | None = None, fps: int = 10) -> str:
+  """Writes report.html, episode.json, the pictures and episode.mp4; returns the page's path.
+
+  Args:
+    out_dir: the report folder.
+    scene: the apartment (unbatched).
+    summary: the episode's metrics (JSON-serialisable) -> episode.json and the page.
+    trajectory: [T + 1, 3] true poses (x, y, yaw), the start first.
     area_curve: [T] area seen, m², per step.
-    frames: dicts with step, rgb [H,W,3] uint8, depth [H,W] m, category [H,W] int, caption?
+    frames: sample frames, dicts with step, rgb [H, W, 3] uint8, depth [H, W] m,
+      category [H, W] int (RGB | depth | semantic strips).
+    extra_sections: HTML placed with the pictures (e.g. `mapping_section`).
+    captions: the spoken captions in order: dicts with step, caption, pose [3], rgb
+      [H, W, 3] uint8 (the view), and optionally nouns, clip_s.
+    views: uint8 [T + 1, H, W, 3] the view at every pose of `trajectory`, for the MP4; None
+      writes no video.
+    fps: video frames (steps) per second.
   """
   os.makedirs(out_dir, exist_ok=True)
+  captions = list(captions or [])
   with open(os.path.join(out_dir, "episode.json"), "w") as f:
     json.dump(summary, f, indent=2)
+  traj = np.asarray(trajectory)
   draw.draw_floorplan(scene, os.path.join(out_dir, "floorplan.png"),
-                      title=summary.get("scene", ""), trajectory=np.asarray(trajectory)[:, :2])
+                      title=summary.get("scene", ""), trajectory=traj[:, :2])
   plot_curve(os.path.join(out_dir, "area.png"), np.arange(1, len(area_curve) + 1), area_curve,
              "area seen (m²)", "Explored area over time")
+  plot_caption_map(os.path.join(out_dir, "captions_map.png"), scene, traj, captions)
+  video_html = ""
+  if views is not None:
+    from jaxplore.report import video
+    video.write_video(os.path.join(out_dir, "episode.mp4"), video.apartment_image(scene), traj,
+                      views, captions, fps=fps)
+    video_html = ('<figure><video src="episode.mp4" controls muted loop playsinline '
+                  'preload="metadata" width="512"></video><figcaption>The episode at '
+                  f"{fps} steps/s: view, map and the caption being spoken "
+                  '(<a href="episode.mp4">episode.mp4</a>)</figcaption></figure>')
+  said = []
+  for k, c in enumerate(captions):
+    name = f"caption_{k + 1:03d}.png"
+    rgb = np.asarray(c["rgb"])
+    Image.fromarray(rgb.repeat(2, 0).repeat(2, 1) if rgb.shape[0] < 200 else rgb).save(
+        os.path.join(out_dir, name))
+    extra = []
+    if c.get("nouns"):
+      extra.append("names " + ", ".join(c["nouns"]))
+    if c.get("clip_s") is not None:
+      extra.append(f"CLIP-S {c['clip_s']:.2f}")
+    said.append(f'<figure class="cap"><img src="{name}" alt="view at step {c["step"]}">'
+                f'<figcaption><b>{k + 1}.</b> step {c["step"]}: '
+                f'{html.escape(c["caption"])}<br><small>{html.escape(" · ".join(extra))}'
+                f"</small></figcaption></figure>")
   cells = []
   for i, fr in enumerate(frames):
     name = f"frame_{i:03d}.png"
     Image.fromarray(frame_strip(fr["rgb"], fr["depth"], fr["category"], max_depth)).save(
         os.path.join(out_dir, name))
     caption = html.escape(fr.get("caption", ""))
-    cells.append(f'<figure><img src="{name}"><figcaption>step {fr["step"]}'
-                 f'{": " + caption if caption else ""}</figcaption></figure>')
+    cells.append(f'<figure><img src="{name}" alt="frame at step {fr["step"]}"><figcaption>'
+                 f'step {fr["step"]}{": " + caption if caption else ""}</figcaption></figure>')
   rows = "".join(f"<tr><th>{html.escape(str(k))}</th><td>{html.escape(str(v))}</td></tr>"
                  for k, v in summary.items() if not isinstance(v, (list, dict)))
-  page = f"""<!doctype html><html><head><meta charset="utf-8"><title>jaxplore episode</title>
-<style>body{{font-family:sans-serif;margin:2em;max-width:1100px}} img{{max-width:100%}}
-figure{{display:inline-block;margin:.5em}} table{{border-collapse:collapse}}
-td,th{{border:1px solid #ccc;padding:.2em .6em;text-align:left}}</style></head><body>
+  said_html = ("".join(said) if said else "<p>The speaker chose no view in this episode.</p>")
+  page = f"""<!doctype html><html><head><meta charset="utf-8">
+<title>jaxplore episode {html.escape(str(summary.get("scene", "")))}</title>
+<style>body{{font-family:sans-serif;margin:2em auto;max-width:1100px;padding:0 1em;
+line-height:1.45;color:#222}} img,video{{max-width:100%}} h2{{margin-top:1.6em}}
+figure{{display:inline-block;margin:.5em;vertical-align:top}} figure.cap{{width:270px}}
+figcaption{{font-size:.9em}} table{{border-collapse:collapse;font-size:.9em}}
+td,th{{border:1px solid #ccc;padding:.2em .6em;text-align:left}}
+.cards{{display:flex;gap:1em;margin:1em 0}} .card{{border:1px solid #ddd;border-radius:6px;
+padding:.5em 1em;min-width:8em}} .card .v{{font-size:1.5em;font-weight:bold}}
+.card .k{{color:#666;font-size:.85em}} .row{{display:flex;flex-wrap:wrap;align-items:flex-start}}
+</style></head><body>
 <h1>jaxplore episode: {html.escape(str(summary.get("scene", "")))}</h1>
-<table>{rows}</table>
-<h2>Floor plan and trajectory</h2><img src="floorplan.png">
-<h2>Explored area</h2><img src="area.png">
+{summary_html(summary)}
+{_cards(summary)}
+<h2>The episode</h2><div class="row">{video_html}
+<figure><img src="captions_map.png" alt="map of where each caption was said" width="520">
+<figcaption>Where each caption was said; the arrow is the robot's heading.</figcaption></figure>
+</div>
+<h2>What was said</h2>{said_html}
 {"".join(extra_sections or [])}
+<h2>Floor plan and trajectory</h2><img src="floorplan.png" alt="floor plan">
+<h2>Explored area</h2><img src="area.png" alt="area seen over time">
 <h2>Frames (RGB | depth | semantic)</h2>{"".join(cells)}
+<h2>All metrics</h2><table>{rows}</table>
 </body></html>"""
   path = os.path.join(out_dir, "report.html")
   with open(path, "w") as f:

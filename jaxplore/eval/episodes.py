@@ -1,0 +1,538 @@
+"""`jaxplore evaluate episodes`: the speaker policies scored by the episode metrics (Tables 3/4).
+
+    jaxplore evaluate episodes --agent scripted --family small --split val --episodes 4 \
+        --steps 500 --csv benchmarks/results/table34.csv          # the table's rows
+    jaxplore evaluate episodes --speaker depth:1.5 --speaker novelty --episodes 2 --steps 200
+
+Pipeline (one call; DESIGN.md "evaluation loop"):
+  1. Rollout. The agent (`make_agent`: the scripted explorer now) explores apartments
+     first_index .. first_index + N - 1 of family/split, one robot per apartment, the N
+     episodes batched through `nav.rollout` (one vmap, `chunk` steps per compiled scan).
+     Each step records what every speaker and the captioner need: the view at the CLIP's
+     input size (uint8, resized on device), the view's mean depth, the instances' visible
+     fractions, the robot's room, its true pose and the area seen. Step t = 1..T is the frame
+     rendered after the t-th action (T = `steps` views per episode).
+  2. Speakers, on device, over the recorded inputs (`speaker.speak_over`, vmapped over
+     episodes). The speaker does not change navigation, so ONE rollout serves every speaker
+     of the table: rolling out per speaker would repeat the simulator 11 times for identical
+     trajectories. (A speaker that steers the agent would have to run inside the rollout.)
+     The activation speaker's scalar is computed for every view with our CLIP
+     (`LiveCaptioner.activation`); its thresholds `activation:paperA` are calibrated by
+     `speaker.calibrate_activation` on the activations of these same episodes (quantile
+     matching of the paper's loquacity), and the table says so.
+  3. Captioning. The union of the views any speaker selected goes through CLIP and the
+     captioner once (fixed-size batches of `caption_batch`, greedy or `--beam K`): decoding
+     is deterministic, so a view two speakers select gets one caption. Nouns by spaCy
+     (`eval.nouns`), CLIP-S with our CLIP (w = 2.5).
+  4. Metrics per speaker and episode (`eval.episode.episode_metrics`: Loq, Cov, Div, CLIP-S,
+     IoU(N, O), %AS, ED-S) and the dataset row (their means over episodes). O = the
+     apartment's object categories and room types; %AS = the ground-truth area seen
+     (`sim` explored cells inside the apartment) / the apartment's area, so every speaker of
+     one rollout shares it.
+
+Writes into `out`: episode_XXX.json per episode (every caption of every speaker with its
+step, view index, text, nouns, relevant categories, CLIP-S and pose; the episode's metrics
+per speaker), views_XXX.npz (the captioned views, uint8 [V, S, S, 3], and their steps: a
+caption's `view` indexes it), table.txt (the printed table) and result.json. `--csv` appends
+the table's rows (`bench.common.finish`: date, commit, command); `--throughput-csv` appends
+one row of timings (episodes/s, captions/s; compilation apart).
+"""
+from __future__ import annotations
+
+import dataclasses
+import functools
+import json
+import os
+import time
+from typing import Any, Callable, Literal, Sequence
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from tqdm.auto import tqdm
+
+from jaxplore import speaker as speaker_lib
+from jaxplore.caption import live
+from jaxplore.eval import episode as episode_lib
+from jaxplore.nav import rollout, scripted
+from jaxplore.scenes import catalog, generate, types
+from jaxplore.sim.camera import CameraConfig
+from jaxplore.sim.env import EnvConfig, LocoBotEnv, NoiseConfig
+
+# The better speaker's row of the table (speaker.policies.Novelty, defaults: speak when the
+# view shows a nameable category or room type the episode's captions have not named yet).
+BETTER_SPEAKER = "novelty"
+
+
+# ----------------------------------------------------------------------------------- agents
+def _scripted_agent(env, **unused) -> rollout.Agent:
+  """The scripted depth explorer (`nav.scripted`), no map: the speakers and the metrics read
+  only the views and the ground truth, so nothing here needs the agent's map."""
+  del unused
+  return rollout.Agent(env=env, policy=scripted.make_policy(env.config.camera),
+                       policy_init=scripted.init)
+
+
+# name -> factory(env, **kwargs) -> rollout.Agent. A learned navigator adds its entry here.
+AGENTS: dict[str, Callable[..., rollout.Agent]] = {"scripted": _scripted_agent}
+
+
+def make_agent(name: str, env, **kwargs) -> rollout.Agent:
+  """The agent called `name` on `env` (a one-robot env): `AGENTS[name](env, **kwargs)`.
+
+  Raises:
+    ValueError: unknown name (the message lists the known ones).
+  """
+  if name not in AGENTS:
+    raise ValueError(f"--agent={name!r}: expected one of {sorted(AGENTS)}")
+  return AGENTS[name](env, **kwargs)
+
+
+def table_speakers(family: str) -> list[str]:
+  """The rows of Table 3 (small) / 4 (large): always, three depth, three objects and three
+  activation thresholds (the paper's, `speaker.paper_specs`), and the better speaker."""
+  return speaker_lib.paper_specs(family) + [BETTER_SPEAKER]
+
+
+# ----------------------------------------------------------------------------------- config
+@dataclasses.dataclass(frozen=True)
+class EpisodesEvalConfig:
+  """What `jaxplore evaluate episodes` runs (module docstring); configs/episodes/default.py.
+
+  Attributes:
+    agent: `AGENTS` name.
+    speakers: speaker spec strings (`speaker.parse_speaker`); () = `table_speakers(family)`.
+    family, split: the apartments; first_index: the first apartment's index.
+    episodes: N apartments, one episode each; steps: T actions per episode.
+    seed: PRNG seed (start poses, noise, policy); noise: actuation / odometry noise scale.
+    chunk: steps per compiled scan.
+    camera_size: square camera side in pixels; 0 = the env's default (128).
+    captioner_checkpoint: 'auto' (weights/captioner/) or a `jaxplore train captioner` workdir.
+    beam: 1 = greedy decoding, K > 1 = beam search.
+    caption_batch: views per CLIP / decoder call (fixed shape).
+    out: output folder; '' = runs/episodes-<family>-<split>-<time>.
+  """
+  agent: str = "scripted"
+  speakers: tuple[str, ...] = ()
+  family: Literal["small", "large"] = "small"
+  split: Literal["train", "val", "test"] = "val"
+  first_index: int = 0
+  episodes: int = 4
+  steps: int = 1000
+  seed: int = 0
+  noise: float = 1.0
+  chunk: int = 50
+  camera_size: int = 0
+  captioner_checkpoint: str = "auto"
+  beam: int = 1
+  caption_batch: int = 64
+  out: str = ""
+
+  def __post_init__(self):
+    if isinstance(self.speakers, str):
+      raise ValueError(f"speakers: expected a list of spec strings, got the string "
+                       f"{self.speakers!r}")
+    object.__setattr__(self, "speakers", tuple(self.speakers))
+    if self.agent not in AGENTS:
+      raise ValueError(f"--agent={self.agent!r}: expected one of {sorted(AGENTS)}")
+    if self.family not in types.CAPACITY:
+      raise ValueError(f"--family={self.family!r}: choose small or large")
+    if self.split not in ("train", "val", "test"):
+      raise ValueError(f"--split={self.split!r}: choose train, val or test")
+    for name in ("episodes", "steps", "chunk", "beam", "caption_batch"):
+      if getattr(self, name) < 1:
+        raise ValueError(f"--{name.replace('_', '-')}={getattr(self, name)} must be >= 1")
+    if self.first_index < 0:
+      raise ValueError(f"--first-index={self.first_index} must be >= 0")
+    n = generate.num_scenes(self.family, self.split)
+    if self.first_index + self.episodes > n:
+      raise ValueError(f"--episodes={self.episodes} from --first-index={self.first_index}: "
+                       f"{self.family}/{self.split} has {n} apartments")
+    if self.camera_size < 0:
+      raise ValueError(f"--camera-size={self.camera_size} must be >= 0 (0 = the default)")
+    if self.noise < 0:
+      raise ValueError(f"--noise={self.noise} must be >= 0")
+    # Parse every spec now so a typo fails before the rollout (activation's relative forms
+    # parse against placeholder values here, against the real activations later).
+    for spec in self.speaker_specs:
+      speaker_lib.parse_speaker(spec, self.family, activation_values=[0.0, 1.0])
+
+  @property
+  def speaker_specs(self) -> tuple[str, ...]:
+    """The speakers evaluated: `speakers`, or the table's rows."""
+    return self.speakers or tuple(table_speakers(self.family))
+
+
+# ---------------------------------------------------------------------------------- rollout
+def record_views(image_size: int) -> rollout.Record:
+  """The per-step outputs the speakers, the captioner and the metrics read (one robot).
+
+  Returns a `rollout.Record` giving, for the frame after each action:
+    frame: uint8 [S, S, 3] the view at the CLIP's input size S (`live.resize_frames`);
+    depth_mean: [] float32 mean depth of the return pixels (`speaker.mean_depth`), metres;
+    visible_fraction: [NI] float32 image fraction of each instance id;
+    room: [] int32 room type under the robot, -1 unknown;
+    pose: [3] float32 true pose (x m, y m, yaw rad); area: [] float32 area seen, m².
+  """
+  def record(prev: rollout.AgentState, new: rollout.AgentState) -> dict:
+    del prev
+    e = new.env
+    inp = speaker_lib.speaker_input(e)
+    return dict(frame=live.resize_frames(e.obs["rgb"], image_size),
+                depth_mean=speaker_lib.mean_depth(inp.depth),
+                visible_fraction=inp.visible_fraction, room=inp.room, pose=e.pose,
+                area=e.metrics["area_seen_m2"])
+  return record
+
+
+def run_rollouts(agent: rollout.Agent, scenes, keys: jax.Array, steps: int, chunk: int,
+                 image_size: int, params: Any = None, progress: bool = True) -> dict:
+  """Rolls out B episodes; returns their recorded steps on the host.
+
+  Args:
+    agent: the static agent (`make_agent`).
+    scenes: B apartments stacked [B, ...] (jnp arrays).
+    keys: [B] PRNG keys; split(key) gives each episode's (env reset key, agent stream).
+    steps, chunk: T and the steps per compiled scan (the last chunk's extra steps dropped).
+    image_size: the CLIP's input side.
+    params: the agent's mapping parameters (None without a map).
+
+  Returns:
+    {record_views' keys: numpy [B, T, ...], 'compile_s': the rollout chunk's compilation,
+     'rollout_s': the chunks' wall time after it (blocked on their outputs)}.
+  """
+  t0 = time.perf_counter()
+  k_reset, k_run = jax.vmap(jax.random.split, out_axes=1)(keys)
+  state = jax.jit(rollout.batched(functools.partial(rollout.reset, agent), shared=(3,)))(
+      k_reset, k_run, scenes, params)
+  run = jax.jit(rollout.batched(functools.partial(rollout.rollout, agent, steps=chunk,
+                                                  record=record_views(image_size)),
+                                shared=(1,)), donate_argnums=0)
+  run = run.lower(state, params).compile()
+  jax.block_until_ready(state)
+  compile_s = time.perf_counter() - t0
+  t1 = time.perf_counter()
+  outs = []
+  for _ in tqdm(range(-(-steps // chunk)), desc="rollout", unit="chunk", leave=False,
+                disable=not progress):
+    state, o = run(state, params)
+    outs.append(jax.device_get(o))
+  rollout_s = time.perf_counter() - t1
+  res = {k: np.concatenate([o[k] for o in outs], axis=1)[:, :steps] for k in outs[0]}
+  res.update(compile_s=compile_s, rollout_s=rollout_s)
+  return res
+
+
+def speaker_inputs(rec: dict, instance_category: np.ndarray,
+                   activation: np.ndarray | None = None) -> speaker_lib.SpeakerInput:
+  """The speakers' `SpeakerInput` [B, T, ...] from recorded steps.
+
+  The depth image is carried as its return-pixel mean, a [1, 1] image: every speaker reads
+  depth only through `speaker.mean_depth`, and mean_depth of [[m]] is m (m > 0) or 0 (m = 0,
+  a frame with no return), exactly the full frame's value, at 1/H·W of the memory.
+
+  Args:
+    rec: `run_rollouts` output; instance_category: int [B, NI] per apartment;
+    activation: float32 [B, T] or None (0).
+  """
+  d = np.asarray(rec["depth_mean"], np.float32)
+  b, t = d.shape
+  cat = np.broadcast_to(np.asarray(instance_category, np.int32)[:, None],
+                        (b, t, instance_category.shape[-1]))
+  act = np.zeros((b, t), np.float32) if activation is None else np.asarray(activation,
+                                                                            np.float32)
+  return speaker_lib.SpeakerInput(
+      depth=jnp.asarray(d[..., None, None]),
+      visible_fraction=jnp.asarray(rec["visible_fraction"], jnp.float32),
+      instance_category=jnp.asarray(cat), room=jnp.asarray(rec["room"], jnp.int32),
+      activation=jnp.asarray(act))
+
+
+def compile_speaker(sp: speaker_lib.Speaker, inputs: speaker_lib.SpeakerInput):
+  """The compiled `(inputs [B, T, ...], keys [B]) -> spoke bool [B, T]` of one speaker over
+  recorded episodes (`speak_over`, vmapped over episodes)."""
+  b = inputs.room.shape[0]
+  fn = jax.jit(jax.vmap(lambda x, k: speaker_lib.speak_over(sp, x, k)[0]))
+  return fn.lower(inputs, jax.random.split(jax.random.PRNGKey(0), b)).compile()
+
+
+def run_speaker(sp: speaker_lib.Speaker, inputs: speaker_lib.SpeakerInput,
+                key: jax.Array) -> np.ndarray:
+  """bool [B, T]: where `sp` fires over B recorded episodes (`speak_over`, vmapped, jitted)."""
+  fn = compile_speaker(sp, inputs)
+  return np.asarray(fn(inputs, jax.random.split(key, inputs.room.shape[0])))
+
+
+# ------------------------------------------------------------------------------- landmarks
+def scene_landmarks(scene: types.Scene) -> dict:
+  """O and the area of one (unbatched, numpy) apartment.
+
+  Returns:
+    {'objects': category names of its object instances (repeats kept), 'rooms': room type
+     names of its rooms (repeats kept), 'area_m2': inside cells (free or obstacle) x cell²,
+     the denominator of %AS}.
+  """
+  cats = np.asarray(scene.instance_category)
+  objects = [catalog.CATEGORY_NAMES[int(c)] for c in cats
+             if int(c) >= types.FIRST_OBJECT_CATEGORY]
+  rt = np.asarray(scene.room_type)[: int(scene.num_rooms)]
+  rooms = [catalog.ROOM_TYPES[int(r)] for r in rt if int(r) >= 0]
+  inside = float((np.asarray(scene.occupancy) != types.OCC_OUTSIDE).sum() * types.CELL_SIZE**2)
+  return dict(objects=objects, rooms=rooms, area_m2=inside)
+
+
+def relevant_names(visible_fraction: np.ndarray, instance_category: np.ndarray,
+                   fraction: float = speaker_lib.RELEVANT_FRACTION) -> list[str]:
+  """Sorted category names of a view's relevant objects (each instance >= `fraction` of the
+  image; as `speaker.relevant_categories`, float32 comparison)."""
+  vf = np.asarray(visible_fraction, np.float32)
+  cat = np.asarray(instance_category)
+  keep = (vf >= np.float32(fraction)) & (cat >= types.FIRST_OBJECT_CATEGORY)
+  return sorted({catalog.CATEGORY_NAMES[int(c)] for c in cat[keep]})
+
+
+# ---------------------------------------------------------------------------------- the job
+def _resolve_speakers(specs: Sequence[str], family: str, activations: np.ndarray | None
+                      ) -> list[tuple[str, speaker_lib.Speaker]]:
+  return [(s, speaker_lib.parse_speaker(s, family, activation_values=activations))
+          for s in specs]
+
+
+def evaluate_episodes(cfg: EpisodesEvalConfig, progress: bool = True,
+                      captioner: live.LiveCaptioner | None = None) -> dict:
+  """Runs the job (module docstring) and writes its files; returns the result.
+
+  Args:
+    cfg: the job.
+    progress: tqdm bars on stderr.
+    captioner: an already loaded `LiveCaptioner` (tests, benches); default: load
+      `cfg.captioner_checkpoint` with `cfg.caption_batch` and `cfg.beam`.
+
+  Returns:
+    {'rows': one dict per speaker (the table's row: speaker, threshold, Loq (x 100), Cov, Div,
+     CLIP-S, IoU, %AS, ED-S, captions per episode, ...), 'episodes': the per-episode
+     documents, 'calibration': {A: our threshold} or None, 'timing': phase seconds and
+     throughput, 'out': the folder, 'table': the printed table}.
+  """
+  t_start = time.perf_counter()
+  timing: dict[str, float] = {}
+  out = cfg.out or os.path.join("runs", f"episodes-{cfg.family}-{cfg.split}-"
+                                + time.strftime("%Y%m%d-%H%M%S"))
+  os.makedirs(out, exist_ok=True)
+  if captioner is None:
+    path = live.resolve(cfg.captioner_checkpoint)
+    if path is None:
+      raise ValueError(f"--captioner-checkpoint={cfg.captioner_checkpoint!r}: the episode "
+                       "metrics need captions; weights/captioner/ holds no checkpoint")
+    captioner = live.LiveCaptioner(path, batch=cfg.caption_batch, beam=cfg.beam)
+  t = time.perf_counter()
+  captioner.warm()
+  from jaxplore.eval import nouns as nouns_lib
+  nouns_lib.nouns("a chair")      # loads spaCy and the synonym matcher (seconds, once)
+  timing["caption_compile_s"] = time.perf_counter() - t
+
+  camera = (CameraConfig() if cfg.camera_size == 0
+            else CameraConfig(width=cfg.camera_size, rows=cfg.camera_size))
+  env = LocoBotEnv(EnvConfig(camera=camera, noise=NoiseConfig(scale=cfg.noise)))
+  agent = make_agent(cfg.agent, env)
+  indices = list(range(cfg.first_index, cfg.first_index + cfg.episodes))
+  scenes_np = generate.generate_batch(cfg.family, cfg.split, indices)
+  scenes = jax.tree.map(jnp.asarray, scenes_np)
+  keys = jax.random.split(jax.random.PRNGKey(cfg.seed), cfg.episodes)
+  rec = run_rollouts(agent, scenes, keys, cfg.steps, cfg.chunk, captioner.image_size,
+                     progress=progress)
+  timing["rollout_compile_s"], timing["rollout_s"] = rec.pop("compile_s"), rec.pop("rollout_s")
+  b, steps = rec["depth_mean"].shape
+  inst_cat = np.asarray(scenes_np.instance_category)
+
+  # Activation of every view (only when an activation speaker is asked for).
+  needs_act = any(speaker_lib.parse_speaker(s, cfg.family, activation_values=[0.0, 1.0])
+                  .needs_activation for s in cfg.speaker_specs)
+  activation, calibration = None, None
+  t = time.perf_counter()
+  if needs_act:
+    frames = rec["frame"].reshape((-1,) + rec["frame"].shape[2:])
+    activation = captioner.activation(frames).reshape(b, steps)
+    calibration = speaker_lib.calibrate_activation(activation, cfg.family)
+  timing["activation_s"] = time.perf_counter() - t
+
+  # Speakers over the recorded inputs, on device.
+  t = time.perf_counter()
+  resolved = _resolve_speakers(cfg.speaker_specs, cfg.family, activation)
+  inputs = speaker_inputs(rec, inst_cat, activation)
+  compiled = [compile_speaker(sp, inputs) for _, sp in resolved]
+  timing["speakers_compile_s"] = time.perf_counter() - t
+  t = time.perf_counter()
+  keys = jax.random.split(jax.random.fold_in(jax.random.PRNGKey(cfg.seed), 1), b)
+  spoke = {spec: np.asarray(fn(inputs, keys)) for (spec, _), fn in zip(resolved, compiled)}
+  timing["speakers_s"] = time.perf_counter() - t
+
+  # Caption the union of the selected views once.
+  union = np.zeros((b, steps), bool)
+  for s in spoke.values():
+    union |= s
+  eb, et = np.nonzero(union)                     # row-major: episode, then step order
+  view_of = -np.ones((b, steps), np.int64)       # (episode, step) -> index into the union
+  view_of[eb, et] = np.arange(len(eb))
+  t = time.perf_counter()
+  feats = captioner.encode(rec["frame"][eb, et])
+  timing["clip_s"] = time.perf_counter() - t
+  t = time.perf_counter()
+  texts = captioner.captions(feats.grid)
+  timing["decode_s"] = time.perf_counter() - t
+  t = time.perf_counter()
+  nouns = [n.landmarks for n in nouns_lib.nouns_batch(texts)]
+  timing["nouns_s"] = time.perf_counter() - t
+  t = time.perf_counter()
+  scores = captioner.clip_s(feats.embedding, texts)
+  timing["clip_score_s"] = time.perf_counter() - t
+
+  # Metrics per speaker and episode.
+  t = time.perf_counter()
+  docs, per_speaker = [], {spec: [] for spec in spoke}
+  for i in range(b):
+    land = scene_landmarks(jax.tree.map(lambda x: x[i], scenes_np))
+    area_seen = float(rec["area"][i, -1])
+    share = min(area_seen / land["area_m2"], 1.0) if land["area_m2"] > 0 else 0.0
+    ep_views = view_of[i][union[i]]
+    first = int(ep_views[0]) if len(ep_views) else 0
+    doc = dict(episode=i, scene=f"{cfg.family}/{cfg.split}/{indices[i]}", agent=cfg.agent,
+               steps=steps, area_seen_m2=round(area_seen, 3),
+               apartment_area_m2=round(land["area_m2"], 3), area_seen_fraction=share,
+               objects=land["objects"], rooms=land["rooms"],
+               views=f"views_{i:03d}.npz", speakers={})
+    for spec, sp in resolved:
+      caps, rows = [], []
+      for st in np.flatnonzero(spoke[spec][i]):
+        v = int(view_of[i, st])
+        rel = relevant_names(rec["visible_fraction"][i, st], inst_cat[i])
+        caps.append(episode_lib.Caption(step=int(st) + 1, text=texts[v], nouns=list(nouns[v]),
+                                        relevant=rel, clip_s=float(scores[v])))
+        rows.append(dict(step=int(st) + 1, view=v - first, text=texts[v], nouns=list(nouns[v]),
+                         relevant=rel, clip_s=round(float(scores[v]), 4),
+                         pose=[round(float(x), 4) for x in rec["pose"][i, st]]))
+      m = episode_lib.episode_metrics(episode_lib.Episode(
+          steps=steps, captions=caps, objects=land["objects"], rooms=land["rooms"],
+          area_seen=share))
+      per_speaker[spec].append(m)
+      doc["speakers"][spec] = dict(resolved=sp.spec, metrics=m, captions=rows)
+    docs.append(doc)
+    np.savez_compressed(os.path.join(out, doc["views"]), frames=rec["frame"][i][union[i]],
+                        steps=np.flatnonzero(union[i]) + 1)
+    with open(os.path.join(out, f"episode_{i:03d}.json"), "w") as f:
+      json.dump(doc, f)
+  timing["metrics_s"] = time.perf_counter() - t
+
+  device = jax.devices()[0]
+  kind = captioner.clip.config.vision.kind
+  rows = []
+  for spec, sp in resolved:
+    d = episode_lib.dataset_metrics(per_speaker[spec])
+    caps = float(np.mean([m["captions"] for m in per_speaker[spec]]))
+    rows.append(dict(
+        family=cfg.family, split=cfg.split, agent=cfg.agent, episodes=b, steps=steps,
+        speaker=spec, resolved=sp.spec, **{k: d[k] for k in episode_lib.METRIC_KEYS},
+        captions_per_episode=round(caps, 2), beam=cfg.beam, captioner=captioner.workdir,
+        calibration=(_calibration_note(calibration, kind) if sp.needs_activation else ""),
+        device=f"{device.platform}:{device.device_kind}", seed=cfg.seed, noise=cfg.noise,
+        camera=f"{camera.rows}x{camera.width}"))
+  steady = sum(timing[k] for k in ("rollout_s", "activation_s", "speakers_s", "clip_s",
+                                   "decode_s", "nouns_s", "clip_score_s", "metrics_s"))
+  timing.update(
+      wall_s=time.perf_counter() - t_start, steady_s=steady,
+      episodes_per_s=b / steady if steady > 0 else None,
+      env_steps_per_s=b * steps / timing["rollout_s"] if timing["rollout_s"] > 0 else None,
+      captions_decoded=int(len(texts)),
+      captions_spoken=int(sum(int(s.sum()) for s in spoke.values())),
+      captions_per_s=(len(texts) / (timing["clip_s"] + timing["decode_s"] + timing["nouns_s"]
+                                    + timing["clip_score_s"]) if len(texts) else None))
+  result = dict(rows=rows, episodes=docs, calibration=calibration, timing=timing, out=out,
+                config=dataclasses.asdict(cfg), encoder=kind)
+  result["table"] = format_table(result)
+  with open(os.path.join(out, "table.txt"), "w") as f:
+    f.write(result["table"] + "\n")
+  with open(os.path.join(out, "result.json"), "w") as f:
+    json.dump({k: v for k, v in result.items() if k != "episodes"}, f, indent=1,
+              default=float)
+  return result
+
+
+def _calibration_note(calibration: dict[float, float] | None, kind: str) -> str:
+  """Where the activation thresholds come from, in words, with their values."""
+  if not calibration:
+    return ""
+  pairs = ", ".join(f"A {a:g} -> {v:.4f}" for a, v in calibration.items())
+  what = ("the mean of the ViT tower's projected [CLS] embedding: the shipped CLIP has no "
+          "conv feature map" if kind == "vit" else "the mean of the ResNet tower's last "
+          "feature map projected by its attention pool")
+  return ("calibrated on these episodes' activations by speaker.calibrate_activation (the "
+          f"quantiles of the paper's Loq per A; activation = {what}): {pairs}")
+
+
+# ------------------------------------------------------------------------------------ table
+def _label(spec: str) -> str:
+  name, _, arg = spec.partition(":")
+  if name == "depth":
+    return f"D >= {arg}"
+  if name == "objects":
+    return f"O >= {arg}"
+  if name == "activation":
+    return f"A >= {arg[len('paper'):]}" if arg.startswith("paper") else f"A >= {arg}"
+  return spec
+
+
+def goal_check(rows: Sequence[dict]) -> dict | None:
+  """The better speaker's ED-S against the best threshold policy's (depth / objects /
+  activation rows), or None when either is missing: {'better', 'best_threshold', 'ed_s',
+  'best_ed_s', 'gain' (ratio - 1)}."""
+  better = [r for r in rows if r["speaker"].split(":")[0] == BETTER_SPEAKER]
+  thresh = [r for r in rows if r["speaker"].split(":")[0] in ("depth", "objects", "activation")]
+  if not better or not thresh:
+    return None
+  bt = max(thresh, key=lambda r: r["ED-S"])
+  bs = max(better, key=lambda r: r["ED-S"])
+  gain = bs["ED-S"] / bt["ED-S"] - 1.0 if bt["ED-S"] > 0 else None
+  return dict(better=bs["speaker"], best_threshold=bt["speaker"], ed_s=bs["ED-S"],
+              best_ed_s=bt["ED-S"], gain=gain)
+
+
+def format_table(result: dict) -> str:
+  """The printed table: the paper's columns (Loq x 100) plus IoU(N, O), %AS and captions."""
+  rows = result["rows"]
+  r0 = rows[0]
+  tm = result["timing"]
+  lines = [f"{r0['family']}/{r0['split']}: {r0['episodes']} episodes x {r0['steps']} steps, "
+           f"agent {r0['agent']}, captioner {r0['captioner']} (beam {r0['beam']}), "
+           f"{r0['device']}, camera {r0['camera']}",
+           f"{'speaker':<14} {'Loq':>7} {'Cov':>6} {'Div':>6} {'CLIP-S':>7} {'ED-S':>7} "
+           f"{'IoU':>6} {'%AS':>6} {'caps/ep':>8}"]
+  for r in rows:
+    lines.append(f"{_label(r['speaker']):<14} {100 * r['Loq']:>7.2f} {r['Cov']:>6.3f} "
+                 f"{r['Div']:>6.3f} {r['CLIP-S']:>7.3f} {r['ED-S']:>7.4f} {r['IoU']:>6.3f} "
+                 f"{r['%AS']:>6.3f} {r['captions_per_episode']:>8.1f}")
+  if result.get("calibration"):
+    lines.append("activation thresholds " + _calibration_note(result["calibration"],
+                                                              result["encoder"]))
+  g = goal_check(rows)
+  if g is not None:
+    gain = "n/a (best threshold ED-S is 0)" if g["gain"] is None else f"{100 * g['gain']:+.1f} %"
+    lines.append(f"goal check: {g['better']} ED-S {g['ed_s']:.4f} vs best threshold policy "
+                 f"{g['best_threshold']} {g['best_ed_s']:.4f}: {gain} (goal >= +10 %)")
+  lines.append(f"time: {tm['wall_s']:.1f} s wall (rollout {tm['rollout_s']:.1f} s + compile "
+               f"{tm['rollout_compile_s']:.1f} s; {tm['captions_decoded']} views captioned in "
+               f"{tm['decode_s']:.1f} s)")
+  return "\n".join(lines)
+
+
+def throughput_row(result: dict) -> dict:
+  """One CSV row of the job's throughput (benchmarks/results/episodes.csv)."""
+  r0, tm, cfg = result["rows"][0], result["timing"], result["config"]
+  keep = ("episodes_per_s", "env_steps_per_s", "captions_per_s", "captions_decoded",
+          "captions_spoken", "rollout_s", "activation_s", "speakers_s", "clip_s", "decode_s",
+          "nouns_s", "clip_score_s", "metrics_s", "steady_s", "rollout_compile_s",
+          "caption_compile_s", "speakers_compile_s", "wall_s")
+  return dict(family=r0["family"], split=r0["split"], agent=r0["agent"],
+              episodes=r0["episodes"], steps=r0["steps"], speakers=len(result["rows"]),
+              beam=r0["beam"], caption_batch=cfg["caption_batch"], chunk=cfg["chunk"],
+              camera=r0["camera"], device=r0["device"],
+              **{k: (None if tm[k] is None else round(float(tm[k]), 4)) for k in keep})

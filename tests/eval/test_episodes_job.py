@@ -1,0 +1,115 @@
+"""`jaxplore evaluate episodes` end to end on a tiny episode (1 apartment, 10 steps, a 32x32
+camera): the per-episode JSON, the views, the table and its CSV rows."""
+import csv
+import json
+import math
+
+import numpy as np
+import pytest
+
+from jaxplore import cli
+from jaxplore.eval import episode as episode_lib
+from jaxplore.eval import episodes as ev
+from jaxplore.eval import nouns as nouns_lib
+
+SPEAKERS = ("always", "depth:1.0", "activation:paper5.0", "novelty", "depth:100")
+
+
+@pytest.fixture(scope="module")
+def run(tmp_path_factory):
+  out = tmp_path_factory.mktemp("episodes")
+  argv = ["evaluate", "episodes", "--episodes", "1", "--steps", "10", "--chunk", "5",
+          "--camera-size", "32", "--caption-batch", "8", "--out", str(out / "run"),
+          "--csv", str(out / "rows.csv"), "--throughput-csv", str(out / "speed.csv")]
+  for s in SPEAKERS:
+    argv += ["--speaker", s]
+  assert cli.main(argv) == 0
+  doc = json.loads((out / "run" / "episode_000.json").read_text())
+  result = json.loads((out / "run" / "result.json").read_text())
+  return out, doc, result
+
+
+def test_writes_every_caption_with_its_step_view_nouns_and_clip_s(run):
+  out, doc, _ = run
+  assert doc["scene"] == "small/val/0" and doc["steps"] == 10
+  always = doc["speakers"]["always"]["captions"]
+  assert [c["step"] for c in always] == list(range(1, 11))
+  views = np.load(out / "run" / doc["views"])
+  assert views["frames"].shape == (10, 64, 64, 3) and views["frames"].dtype == np.uint8
+  assert list(views["steps"]) == list(range(1, 11))
+  for c in always:
+    assert views["steps"][c["view"]] == c["step"]
+    assert c["text"].strip()
+    assert c["nouns"] == list(nouns_lib.nouns(c["text"]).landmarks)
+    assert 0.0 <= c["clip_s"] <= 2.5 and len(c["pose"]) == 3
+  # One caption per view: every speaker's caption at a step is Always's caption there.
+  by_step = {c["step"]: c for c in always}
+  for spec in SPEAKERS[1:]:
+    for c in doc["speakers"][spec]["captions"]:
+      assert c["text"] == by_step[c["step"]]["text"] and c["view"] == by_step[c["step"]]["view"]
+  # The episode's metrics are eval.episode's of its captions.
+  m = doc["speakers"]["always"]["metrics"]
+  caps = [episode_lib.Caption(step=c["step"], text=c["text"], nouns=c["nouns"],
+                              relevant=c["relevant"], clip_s=c["clip_s"]) for c in always]
+  ref = episode_lib.episode_metrics(episode_lib.Episode(
+      steps=10, captions=caps, objects=doc["objects"], rooms=doc["rooms"],
+      area_seen=doc["area_seen_fraction"]))
+  for k in episode_lib.METRIC_KEYS:
+    assert m[k] == pytest.approx(ref[k], abs=1e-4), k     # clip_s is stored rounded
+  assert m["Loq"] == 1.0
+  assert doc["area_seen_fraction"] == pytest.approx(
+      doc["area_seen_m2"] / doc["apartment_area_m2"], rel=1e-3)
+
+
+def test_activation_is_calibrated_on_the_same_episodes(run):
+  _, doc, result = run
+  # A >= 5.0 is the paper's Loq 51.13 % quantile of these 10 views: 5 of them reach it.
+  m = doc["speakers"]["activation:paper5.0"]["metrics"]
+  assert m["Loq"] == 0.5
+  cal = result["calibration"]
+  assert set(cal) == {"4.5", "5.0", "5.5"} and cal["4.5"] < cal["5.0"] < cal["5.5"]
+  row = next(r for r in result["rows"] if r["speaker"] == "activation:paper5.0")
+  assert row["resolved"].startswith("activation:") and "calibrated" in row["calibration"]
+
+
+def test_an_episode_with_no_caption_gives_the_documented_values(run):
+  _, doc, _ = run
+  silent = doc["speakers"]["depth:100"]                 # no view is 100 m deep
+  assert silent["captions"] == []
+  m = silent["metrics"]
+  assert {k: m[k] for k in ("Loq", "Cov", "Div", "CLIP-S", "IoU", "ED-S", "captions")} == {
+      "Loq": 0.0, "Cov": 0.0, "Div": 0.0, "CLIP-S": 0.0, "IoU": 0.0, "ED-S": 0.0,
+      "captions": 0}
+  assert m["%AS"] == doc["area_seen_fraction"] > 0      # the area seen is still the episode's
+
+
+def test_the_table_and_its_csv_rows(run, capsys):
+  out, _, result = run
+  table = (out / "run" / "table.txt").read_text()
+  for label in ("always", "D >= 1.0", "A >= 5.0", "novelty", "D >= 100"):
+    assert label in table
+  assert "calibrated on these episodes' activations" in table
+  assert "goal check: novelty" in table
+  rows = list(csv.DictReader(open(out / "rows.csv")))
+  assert [r["speaker"] for r in rows] == list(SPEAKERS)
+  for r in rows:
+    assert r["commit"] and r["command"].startswith("jaxplore evaluate episodes ")
+    assert "--speaker=always" in r["command"] and r["device"].startswith("cpu")
+    for k in ("Loq", "Cov", "Div", "CLIP-S", "ED-S"):
+      assert math.isfinite(float(r[k]))
+  speed = list(csv.DictReader(open(out / "speed.csv")))
+  assert len(speed) == 1
+  s = speed[0]
+  assert float(s["episodes_per_s"]) > 0 and float(s["captions_per_s"]) > 0
+  assert int(float(s["captions_decoded"])) == 10          # the union of the views, once
+  assert int(float(s["captions_spoken"])) == sum(
+      r["captions_per_episode"] for r in result["rows"])
+
+
+def test_bad_input_is_a_clear_error(capsys):
+  assert cli.main(["evaluate", "episodes", "--speaker", "depth:deep", "--steps", "5"]) == 2
+  assert "expected a number" in capsys.readouterr().err
+  assert cli.main(["evaluate", "episodes", "--episodes", "100000"]) == 2
+  assert "apartments" in capsys.readouterr().err
+  with pytest.raises(ValueError, match="--agent"):
+    ev.make_agent("teleporter", None)
