@@ -96,6 +96,22 @@ def _evaluate_mapper(a):
   common.finish(rows, command, a.csv, print_json=False)
 
 
+def _evaluate_navigator(a):
+  from jaxplore.bench import common
+  from jaxplore.eval import navigator
+  cfg = navigator.NavigatorEvalConfig(
+      checkpoint=a.checkpoint, family=a.family, split=a.split, episodes=a.episodes,
+      steps=a.steps, seed=a.seed, noise=a.noise, mapper_checkpoint=a.mapper_checkpoint,
+      deterministic=a.deterministic)
+  row, _ = navigator.evaluate_navigator(cfg, out=a.out)
+  print(navigator.format_table([row]))
+  command = "jaxplore evaluate navigator " + " ".join(
+      f"--{k.replace('_', '-')}={getattr(a, k)}" for k in (
+          "checkpoint", "family", "split", "episodes", "steps", "seed", "noise",
+          "mapper_checkpoint")) + (" --deterministic" if a.deterministic else "")
+  common.finish([row], command, a.csv, print_json=False)
+
+
 EPISODES_FLAGS = ("agent", "family", "split", "first_index", "episodes", "steps", "seed",
                   "noise", "chunk", "camera_size", "captioner_checkpoint", "beam",
                   "caption_batch", "out")
@@ -299,6 +315,25 @@ def main(argv=None):
                        "parameter-free scan matcher (compares mappers at equal pose)")
   em.add_argument("--csv", default=None, help="append one row per pipeline to this CSV")
   em.set_defaults(fn=_evaluate_mapper)
+
+  en = evsub.add_parser("navigator", help="Table 1 of a trained navigator or a baseline: "
+                        "IoU, Acc, AS, %AS over whole episodes (eval/navigator.py)")
+  en.add_argument("--checkpoint", required=True, metavar="DIR|frontier|random|scripted",
+                  help="a `jaxplore train navigator` workdir (or weights/navigator), or a "
+                       "baseline: frontier, random (goals) or scripted (depth explorer)")
+  en.add_argument("--family", choices=("small", "large"), default="small")
+  en.add_argument("--split", choices=("train", "val", "test"), default="val")
+  en.add_argument("--episodes", type=int, default=4, help="apartments 0..N-1 of the split")
+  en.add_argument("--steps", type=int, default=1000, help="steps per episode (1000: paper)")
+  en.add_argument("--seed", type=int, default=0)
+  en.add_argument("--noise", type=float, default=1.0)
+  en.add_argument("--mapper-checkpoint", default="auto",
+                  help="the mapping pipeline every agent uses (mapping.pipelines)")
+  en.add_argument("--deterministic", action="store_true",
+                  help="argmax actions instead of sampling (learned navigators)")
+  en.add_argument("--out", default=None, help="folder for episodes.json")
+  en.add_argument("--csv", default=None, help="append the table row to this CSV")
+  en.set_defaults(fn=_evaluate_navigator)
 
   ee = evsub.add_parser("episodes", help="the speaker policies scored by the episode "
                         "description metrics (Loq, Cov, Div, CLIP-S, ED-S: Tables 3/4) over one "

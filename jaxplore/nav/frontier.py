@@ -105,16 +105,21 @@ def _probs(window: jax.Array) -> jax.Array:
   return window.astype(jnp.float32)
 
 
-def frontier_mask(map_window: jax.Array, cfg: P.PlannerConfig = P.PlannerConfig()) -> jax.Array:
+def frontier_mask(map_window: jax.Array, cfg: P.PlannerConfig = P.PlannerConfig(),
+                  also_known: jax.Array | None = None) -> jax.Array:
   """[H, W] bool frontier cells (module docstring) of a map window.
 
   Args:
     map_window: [H, W, 2] probabilities (obstacle, explored), float or uint8 (p * 255).
+    also_known: optional [H, W] bool cells to count as known whatever the map says (the
+      ground around the robot's own trail, which its camera cannot see: `self_seen`).
   """
   if map_window.ndim != 3 or map_window.shape[-1] != 2:
     raise ValueError(f"frontier_mask: map_window must be [H, W, 2]; got {map_window.shape}")
   p = _probs(map_window)
   known = p[..., 1] > cfg.explored_threshold
+  if also_known is not None:
+    known = known | also_known
   known_free = known & ~(p[..., 0] > cfg.obstacle_threshold)
   unknown = jnp.pad(~known, 1, constant_values=False)
   rows, cols = known.shape
@@ -132,7 +137,7 @@ def _window_probs(global_map, start: jax.Array, w: int) -> jax.Array:
 
 
 def nearest_frontier(global_map, collision_map, pose: jax.Array,
-                     cfg: FrontierConfig = FrontierConfig()
+                     cfg: FrontierConfig = FrontierConfig(), self_seen=None
                      ) -> tuple[jax.Array, jax.Array, jax.Array]:
   """The frontier cell nearest to the agent by geodesic distance (module docstring).
 
@@ -140,6 +145,9 @@ def nearest_frontier(global_map, collision_map, pose: jax.Array,
     global_map: stored global map (PackedMap or [M, M, 2]).
     collision_map: BitMap or [M, M] array (nonzero = stamped).
     pose: [3] float32 map-frame pose.
+    self_seen: optional BitMap / [M, M] bool of cells counted as known (`frontier_mask`'s
+      also_known): without it the blind spot at the robot's feet, which no view fills, is
+      the nearest frontier and the robot circles it.
 
   Returns:
     cell: [2] int32 global (row, col) (the agent's cell if none is found).
@@ -155,7 +163,8 @@ def nearest_frontier(global_map, collision_map, pose: jax.Array,
   agent = P.agent_cell(pose, m, pc.cell_size)
   origin = jnp.clip(agent - n // 2, 0, m - n)
   free = P.crop_traversable(global_map, collision_map, origin, agent, pc)
-  frontier = frontier_mask(_window_probs(global_map, origin, n), pc) & free
+  extra = None if self_seen is None else P.read_bits_window(self_seen, origin, n)
+  frontier = frontier_mask(_window_probs(global_map, origin, n), pc, extra) & free
   a = agent - origin
   near = cfg.min_distance / pc.cell_size
   # Frontier cells nearer than min_distance rank after every other one.
@@ -292,7 +301,8 @@ def needs_retarget(state: FrontierState, global_map, collision_map, pose: jax.Ar
 
 def frontier_goal(state: FrontierState, global_map, collision_map, pose: jax.Array,
                   step: jax.Array, key: jax.Array, cfg: FrontierConfig = FrontierConfig(),
-                  plan_failed: jax.Array | bool = False) -> tuple[jax.Array, FrontierState]:
+                  plan_failed: jax.Array | bool = False, self_seen=None
+                  ) -> tuple[jax.Array, FrontierState]:
   """The frontier baseline's goal for this step (one agent).
 
   Args:
@@ -303,13 +313,14 @@ def frontier_goal(state: FrontierState, global_map, collision_map, pose: jax.Arr
     step: [] int32 env step.
     key: PRNG key (the random fallback goal).
     plan_failed: [] bool, the last plan towards state.goal failed.
+    self_seen: optional cells counted as known (`nearest_frontier`).
 
   Returns:
     (goal [2] int32 global cell, new state).
   """
   retarget, failures = needs_retarget(state, global_map, collision_map, pose, step, cfg,
                                       plan_failed)
-  cell, found, _ = nearest_frontier(global_map, collision_map, pose, cfg)
+  cell, found, _ = nearest_frontier(global_map, collision_map, pose, cfg, self_seen)
   fallback = random_goal(key, global_map, cfg.fallback_region, cfg.planner,
                          window=cfg.planner.crop, pose=pose)
   new_goal = jnp.where(found, cell, fallback)

@@ -68,6 +68,9 @@ class NavigatorConfig:
   planner: planner_lib.PlannerConfig = planner_lib.PlannerConfig()
   frontier: frontier_lib.FrontierConfig = frontier_lib.FrontierConfig()
   greedy_turn_deg: float = 15.0
+  # m: ground within this of the trail counts as known for the frontier rule (the camera
+  # never sees the robot's own feet; without it the nearest "frontier" is that blind spot).
+  self_seen_radius: float = 1.0
   reach_distance: float = 0.25     # m: the local goal counts as reached (bonus)
   reach_bonus: float = 0.5         # added to the local reward on reaching it
   collision_penalty: float = 0.0   # subtracted from the local reward when blocked
@@ -103,6 +106,7 @@ class NavigatorState:
     goal: [2] int32 the global goal cell in use (after the planner's rules).
     plan: the `planner.Plan` towards it (local goal moved along it every step).
     visited: BitMap [M, M] of cells the estimated position has occupied.
+    self_seen: BitMap [M, M] of cells within self_seen_radius of the trail (frontier rule).
     collision: BitMap [M, M] stamped where an action was blocked.
     since_goal: [] int32 env steps since the goal was chosen (the local policy's time).
     frontier: the frontier baseline's goal memory (unused by the other sources).
@@ -116,6 +120,7 @@ class NavigatorState:
   goal: jax.Array
   plan: planner_lib.Plan
   visited: registration.BitMap
+  self_seen: registration.BitMap
   collision: registration.BitMap
   since_goal: jax.Array
   frontier: frontier_lib.FrontierState
@@ -224,7 +229,8 @@ def init_state(nav: Navigator, sensors: dict) -> NavigatorState:
   g = nav.cfg.global_policy.grid
   f0, i0 = jnp.float32(0.0), jnp.int32(0)
   return NavigatorState(
-      goal=jnp.zeros(2, jnp.int32), plan=zeros(plan_like), visited=empty, collision=empty,
+      goal=jnp.zeros(2, jnp.int32), plan=zeros(plan_like), visited=empty, self_seen=empty,
+      collision=empty,
       since_goal=i0, frontier=frontier_lib.init_state(),
       global_obs=(jnp.zeros((g, g, 8), jnp.uint8) if nav.cfg.goal_source == "policy"
                   else None),
@@ -280,7 +286,8 @@ def decide(nav: Navigator, params: dict, nstate: NavigatorState, observation: Ob
     failed = (nstate.plan.path_length == 0) | ~nstate.plan.reachable
     goal, fstate = frontier_lib.frontier_goal(nstate.frontier, gmap, nstate.collision, pose,
                                               observation.step, key, cfg.frontier,
-                                              plan_failed=failed & nstate.frontier.active)
+                                              plan_failed=failed & nstate.frontier.active,
+                                              self_seen=nstate.self_seen)
     new = new.replace(frontier=fstate)
   else:
     goal = frontier_lib.random_goal(key, gmap, "known", cfg.planner)
@@ -301,6 +308,19 @@ def greedy_action(goal_polar: jax.Array, turn_deg: float) -> jax.Array:
   return jnp.where(angle > turn, 1, jnp.where(angle < -turn, 2, 0)).astype(jnp.int32)
 
 
+def _mark_disc(bm: registration.BitMap, cell: jax.Array, radius_cells: float
+               ) -> registration.BitMap:
+  """Sets the cells within radius_cells of `cell` (a small window read and written)."""
+  h = int(math.ceil(radius_cells))
+  w = min(2 * h + 1, bm.size)
+  start = jnp.clip(cell - h, 0, bm.size - w)
+  r = jnp.arange(w)[:, None] + start[0] - cell[0]
+  c = jnp.arange(w)[None, :] + start[1] - cell[1]
+  disc = (r * r + c * c) <= radius_cells * radius_cells
+  return registration.bitmap_write_window(
+      bm, start, registration.bitmap_read_window(bm, start, w) | disc)
+
+
 def make_policy(nav: Navigator, params: dict, deterministic: bool = False):
   """The rollout `Policy` of the navigator's per-step half (module docstring).
 
@@ -315,13 +335,16 @@ def make_policy(nav: Navigator, params: dict, deterministic: bool = False):
     collision = planner_lib.stamp_collision(nstate.collision, pose, cfg.planner,
                                             collided=observation.collided)
     visited = registration.bitmap_set(nstate.visited, cell[0], cell[1])
+    self_seen = nstate.self_seen
+    if cfg.goal_source == "frontier":
+      self_seen = _mark_disc(self_seen, cell, cfg.self_seen_radius / cfg.planner.cell_size)
     # The plan of `decide` is fresh at the window's first step; later steps move along it.
     fresh = nstate.since_goal == 0
     moved = planner_lib.advance(nstate.plan, pose, m, cfg.planner)
     plan = jax.tree.map(lambda a, b: jnp.where(fresh, a, b), nstate.plan, moved)
     polar = local_goal_polar(plan, pose)
     new = nstate.replace(plan=plan, collision=collision, visited=visited,
-                         since_goal=nstate.since_goal + 1)
+                         self_seen=self_seen, since_goal=nstate.since_goal + 1)
     if cfg.local_control == "greedy":
       return greedy_action(polar, cfg.greedy_turn_deg), new.replace(
           local_action=greedy_action(polar, cfg.greedy_turn_deg))

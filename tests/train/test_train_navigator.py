@@ -1,0 +1,108 @@
+"""`jaxplore train navigator` on the tiny config: runs, resumes bit for bit, compiles once;
+`jaxplore evaluate navigator` on its checkpoint and on the baselines; bad configs."""
+import json
+import os
+
+import jax
+import numpy as np
+import pytest
+
+from jaxplore import cli
+from jaxplore.nav import navigator as nav_lib
+from jaxplore.train import config as config_lib
+from jaxplore.train import navigator
+
+TINY = os.path.join(os.path.dirname(__file__), os.pardir, os.pardir, "configs", "navigator",
+                    "tiny.py")
+
+
+@pytest.fixture(scope="module", autouse=True)
+def compile_cache(tmp_path_factory):
+  # The three runs below compile the same program: the persistent cache serves the 2nd, 3rd.
+  old = (jax.config.jax_compilation_cache_dir,
+         jax.config.jax_persistent_cache_min_compile_time_secs)
+  jax.config.update("jax_compilation_cache_dir", str(tmp_path_factory.mktemp("xla")))
+  jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+  yield
+  jax.config.update("jax_compilation_cache_dir", old[0])
+  jax.config.update("jax_persistent_cache_min_compile_time_secs", old[1])
+
+
+def _cfg(iterations, *more):
+  return config_lib.load_config(TINY, [f"--config.total_frames={100 * iterations}", *more])
+
+
+def _params(workdir):
+  nav, params, side = nav_lib.load_navigator(workdir)
+  return jax.tree.map(np.asarray, params), side
+
+
+@pytest.fixture(scope="module")
+def runs(tmp_path_factory):
+  straight = str(tmp_path_factory.mktemp("straight"))
+  resumed = str(tmp_path_factory.mktemp("resumed"))
+  s2 = navigator.train(_cfg(2), straight, progress=False)
+  s1 = navigator.train(_cfg(1), resumed, progress=False)
+  s12 = navigator.train(_cfg(2), resumed, progress=False)
+  return dict(straight=straight, resumed=resumed, s2=s2, s1=s1, s12=s12)
+
+
+def test_training_runs_logs_and_checkpoints(runs):
+  assert runs["s2"]["step"] == 2 and runs["s1"]["step"] == 1 and runs["s12"]["step"] == 2
+  rows = [json.loads(l) for l in open(os.path.join(runs["straight"], "metrics.jsonl"))]
+  assert [r["step"] for r in rows] == [1, 2]
+  for key in ("local/loss", "global/loss", "reward/exploration", "reward/local",
+              "episode/area_seen_m2", "train/steps_per_s"):
+    assert key in rows[-1] or key == "train/steps_per_s", key
+  assert rows[-1]["episode/area_seen_m2"] > 0.1
+  assert os.path.getsize(os.path.join(runs["straight"], "curves.png")) > 1000
+  # No metric row twice after the resume.
+  rows = [json.loads(l) for l in open(os.path.join(runs["resumed"], "metrics.jsonl"))]
+  assert [r["step"] for r in rows] == [1, 2]
+
+
+def test_kill_and_resume_gives_the_same_parameters(runs):
+  a, side = _params(runs["straight"])
+  b, _ = _params(runs["resumed"])
+  assert side["reward"] == "coverage" and side["map_size"] == 961
+  for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)):
+    np.testing.assert_array_equal(x, y)
+  fresh = nav_lib.init_params(navigator.navigator_config(_cfg(1)), 961,
+                              jax.random.key(0, impl="rbg"))[1]
+  moved = [not np.array_equal(x, np.asarray(y))
+           for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(fresh))]
+  assert any(moved)   # PPO changed the policies
+
+
+def test_iteration_compiles_once():
+  parts, params = navigator.build(_cfg(1))
+  pool = navigator.scene_pool("small", 2)
+  it = navigator.make_iteration(parts, pool, seed=0)
+  state = navigator.init_state(parts, params, 0)
+  state, loss, finite, _ = it(state, jax.numpy.int32(0))
+  state, loss, finite, m = it(state, jax.numpy.int32(1))
+  assert bool(finite) and np.isfinite(float(loss))
+  assert it._cache_size() == 1
+
+
+def test_evaluate_the_trained_navigator_and_a_baseline(runs, tmp_path, capsys):
+  for agent in (runs["straight"], "frontier"):
+    out = tmp_path / os.path.basename(agent)
+    assert cli.main(["evaluate", "navigator", "--checkpoint", agent, "--episodes", "1",
+                     "--steps", "25", "--mapper-checkpoint", "none", "--out", str(out),
+                     "--csv", str(tmp_path / "table1.csv")]) == 0
+    ep = json.loads((out / "episodes.json").read_text())
+    assert 0 < ep["summary"]["as_m2"] and 0 <= ep["summary"]["iou"] <= 1
+  assert open(tmp_path / "table1.csv").read().count("\n") == 3
+
+
+def test_bad_configs_fail_clearly():
+  with pytest.raises(ValueError, match="unknown reward 'joy'"):
+    navigator.build(_cfg(1, "--config.reward.name=joy"))
+  with pytest.raises(ValueError, match="larger than the global map"):
+    navigator.build(_cfg(1, "--config.navigator.grid=1024"))
+  with pytest.raises(ValueError, match="multiple of navigator.goal_every"):
+    navigator.build(_cfg(1, "--config.episode_length=30"))
+  with pytest.raises(ValueError, match="neither one of"):
+    from jaxplore.eval.navigator import NavigatorEvalConfig
+    NavigatorEvalConfig(checkpoint="nowhere")
