@@ -397,9 +397,10 @@ def map_state_bytes(size: int, *, global_storage: Storage = "obst4_expl4",
     bitmaps: names of the 1-bit maps carried (visited trail, collision map, ...).
 
   Returns:
-    {'global', 'pose', 'oracle', <each bitmap name>, 'total'} in bytes. At M = 961 with the
-    defaults: 923,521 + 461,761 + 116,281 + 2 x 116,281 = 1,733,844 bytes; at M = 2001:
-    4,004,001 + 2,002,001 + 502,251 + 2 x 502,251 = 7,512,755 bytes.
+    {'global', 'pose', 'oracle', <each bitmap name>, 'total'} in bytes. With the defaults:
+    923,521 + 462,241 + 3 x 116,281 = 1,734,605 bytes at M = 961 (uint8 global, pose and
+    oracle maps: 5,541,126); 4,004,001 + 2,003,001 + 3 x 502,251 = 7,513,755 bytes at
+    M = 2001 (uint8: 24,024,006).
   """
   out = {"global": global_map_bytes(GlobalMapConfig(size=size, storage=global_storage))}
   for name, storage in (("pose", pose_storage), ("oracle", oracle_storage)):
@@ -611,6 +612,22 @@ def fuse_stored(stored: jax.Array, new: jax.Array, cfg: GlobalMapConfig) -> jax.
   return q / jnp.maximum(n, 1.0)
 
 
+def _check_storage(global_map: StoredMap, cfg: GlobalMapConfig) -> None:
+  """Trace-time check that a stored map is of cfg's storage and size (fusion rounds to the
+  storage's levels, so a map of another storage would be re-quantised every step)."""
+  if isinstance(global_map, PackedMap):
+    got, size = global_map.storage, global_map.size
+  else:
+    dtype = jnp.dtype(global_map.dtype)
+    got = {jnp.dtype(jnp.uint8): "uint8", jnp.dtype(jnp.bfloat16): "bfloat16",
+           jnp.dtype(jnp.float32): "float32"}.get(dtype, str(dtype))
+    size = global_map.shape[-2]
+  if got != cfg.storage or size != cfg.size:
+    raise ValueError(f"global map of storage {got!r} and size {size} does not match "
+                     f"GlobalMapConfig(storage={cfg.storage!r}, size={cfg.size}): build it "
+                     "with init_global_map of the same config")
+
+
 def register_local_map(global_map: StoredMap, local: jax.Array, pose: jax.Array,
                        local_cfg: LocalMapConfig = LocalMapConfig(),
                        global_cfg: GlobalMapConfig = GlobalMapConfig()) -> StoredMap:
@@ -625,6 +642,7 @@ def register_local_map(global_map: StoredMap, local: jax.Array, pose: jax.Array,
   Returns:
     The updated stored map; cells outside the W x W window are bit-identical.
   """
+  _check_storage(global_map, global_cfg)
   ok = jnp.all(jnp.isfinite(pose))
   pose = jnp.where(ok, pose, 0.0)
   window, start = local_to_global_window(local, pose, local_cfg, global_cfg)

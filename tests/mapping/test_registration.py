@@ -221,13 +221,15 @@ def _rand_probs(rng, shape, storage):
 def test_packed_storage_round_trips():
   rng = np.random.default_rng(3)
   for storage, k in (("obst4_expl4", 1), ("obst3_expl1", 2), ("expl1", 8)):
-    for m in (21, 41, 961):
+    round_trip = jax.jit(lambda p: (lambda q: (q, reg.decode_map(q)))(
+        reg.encode_map(p, storage)))
+    for m in (21, 961):
       p = _rand_probs(rng, (m, m), storage)
-      packed = reg.encode_map(jnp.asarray(p), storage)
+      packed, back = round_trip(jnp.asarray(p))
       assert isinstance(packed, reg.PackedMap) and packed.data.dtype == jnp.uint8
       assert packed.data.shape == (m, -(-m // k)) == reg.map_shape(
           reg.GlobalMapConfig(size=m, storage=storage))
-      np.testing.assert_allclose(np.asarray(reg.decode_map(packed)), p, atol=1e-6)
+      np.testing.assert_allclose(np.asarray(back), p, atol=1e-6)
     # Windows: read and write at random (clipped) starts, against numpy slicing.
     m, w = 41, 13
     p = _rand_probs(rng, (m, m), storage)
@@ -251,11 +253,12 @@ def test_packed_storage_round_trips():
 
 def test_bitmaps_round_trip_and_window_ops():
   rng = np.random.default_rng(4)
-  for m in (5, 21, 961):
+  round_trip = jax.jit(lambda b: (lambda q: (q, reg.bitmap_decode(q)))(reg.bitmap_encode(b)))
+  for m in (5, 961):
     b = rng.random((m, m)) < 0.3
-    bm = reg.bitmap_encode(jnp.asarray(b))
+    bm, back = round_trip(jnp.asarray(b))
     assert bm.data.shape == (m, -(-m // 8)) and bm.data.dtype == jnp.uint8
-    np.testing.assert_array_equal(np.asarray(reg.bitmap_decode(bm)), b)
+    np.testing.assert_array_equal(np.asarray(back), b)
   m, w = 41, 13
   b = rng.random((m, m)) < 0.5
   bm = reg.bitmap_encode(jnp.asarray(b))
