@@ -350,9 +350,10 @@ class Checkpointer:
   Raises (every method): StorageError for file-system failures and damaged checkpoints.
   """
 
-  def __init__(self, workdir: str, max_to_keep: int | None = 3):
+  def __init__(self, workdir: str, max_to_keep: int | None = 3, create: bool = True):
+    """`create=False` for readers: a mistyped path is "no checkpoint", not a new folder."""
     self.directory = os.path.abspath(os.path.join(workdir, "checkpoints"))
-    options = ocp.CheckpointManagerOptions(max_to_keep=max_to_keep, create=True,
+    options = ocp.CheckpointManagerOptions(max_to_keep=max_to_keep, create=create,
                                            enable_async_checkpointing=False)
     _mute_failed_write_echoes()
     try:

@@ -62,7 +62,7 @@ def main(argv=None):
       shipped = json.load(f)
   if a.command is None and "command" not in shipped:
     raise SystemExit("--command is required: the training command, for the manifest")
-  src = checkpoint.Checkpointer(a.workdir, max_to_keep=None)
+  src = checkpoint.Checkpointer(a.workdir, max_to_keep=None, create=False)
   step = src.latest_step()
   if step is None:
     raise SystemExit(f"--workdir {a.workdir}: no checkpoint there")

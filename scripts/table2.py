@@ -27,7 +27,7 @@ def read_sidecar(run_dir: str) -> dict:
   if os.path.exists(path):
     with open(path) as f:
       return json.load(f)
-  ckpt = Checkpointer(run_dir)
+  ckpt = Checkpointer(run_dir, create=False)
   try:
     return ckpt.read_sidecar()
   finally:

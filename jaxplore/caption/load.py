@@ -55,7 +55,7 @@ def load_clip(workdir: str, step: int | None = None) -> LoadedCLIP:
       sidecar's model, or its tokenizer was replaced.
     checkpoint.StorageError: the checkpoint cannot be read.
   """
-  ckpt = ckpt_lib.Checkpointer(workdir, max_to_keep=None)
+  ckpt = ckpt_lib.Checkpointer(workdir, max_to_keep=None, create=False)
   try:
     step, side = ckpt_lib.read_sidecar_of_kind(ckpt, step, CLIP_KIND, "CLIP",
                                                "jaxplore train clip")
@@ -92,7 +92,7 @@ def load_captioner(workdir: str, step: int | None = None) -> LoadedCaptioner:
       the model its sidecar describes (the message lists the parameters and the fix).
     checkpoint.StorageError: the checkpoint cannot be read.
   """
-  ckpt = ckpt_lib.Checkpointer(workdir, max_to_keep=None)
+  ckpt = ckpt_lib.Checkpointer(workdir, max_to_keep=None, create=False)
   try:
     step, side = ckpt_lib.read_sidecar_of_kind(ckpt, step, CAPTIONER_KIND, "captioner",
                                                "jaxplore train captioner")

@@ -48,7 +48,7 @@ def load_mapping_models(workdir: str, step: int | None = None):
     checkpoint.CheckpointMismatchError: the arrays don't fit the sidecar's models.
     checkpoint.StorageError: the checkpoint cannot be read.
   """
-  ckpt = ckpt_lib.Checkpointer(workdir, max_to_keep=None)
+  ckpt = ckpt_lib.Checkpointer(workdir, max_to_keep=None, create=False)
   try:
     step = ckpt.resolve(step)
     side = ckpt.read_sidecar(step)

@@ -135,3 +135,9 @@ def test_no_library_module_imports_the_training_jobs():
         offenders += [(rel, m) for m in mods if m == "jaxplore.train"
                       or m.startswith("jaxplore.train.")]
   assert not offenders, offenders
+
+
+def test_loading_from_a_mistyped_path_creates_nothing(tmp_path):
+  with pytest.raises(FileNotFoundError, match="no checkpoint in"):
+    load_mapping_models(str(tmp_path / "typo"))
+  assert not (tmp_path / "typo").exists()
