@@ -302,6 +302,15 @@ def test_packed_registration_matches_float_registration():
     back = crop(m, pose, lcfg, gcfg)
     assert back.shape == (11, 11, 2)
   assert reg.global_map_bytes(reg.GlobalMapConfig(size=961, storage="obst4_expl4")) == 923_521
+  # A map of another storage than the config's is refused (fusion rounds to its levels).
+  wrong = reg.GlobalMapConfig(size=41, storage="obst3_expl1")
+  g4 = reg.GlobalMapConfig(size=41, storage="obst4_expl4")
+  with pytest.raises(ValueError, match="storage 'obst4_expl4'"):
+    reg.register_local_map(reg.init_global_map(g4), jnp.asarray(local), pose, lcfg, wrong)
+  with pytest.raises(ValueError, match="storage 'uint8'"):
+    reg.register_local_map(reg.init_global_map(reg.GlobalMapConfig(size=41)),
+                           jnp.asarray(local), pose, lcfg, reg.GlobalMapConfig(size=41,
+                                                                               storage="float32"))
 
 
 def test_map_state_bytes():
