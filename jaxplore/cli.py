@@ -138,15 +138,22 @@ def _evaluate_episodes(a):
   values.update({k: getattr(a, k) for k in EPISODES_FLAGS if getattr(a, k) is not None})
   values["speakers"] = tuple(a.speakers or values.get("speakers") or ())
   cfg = ev.EpisodesEvalConfig(**values)
+  sha = common.commit()    # the code that runs: read now, not when the long run ends
   result = ev.evaluate_episodes(cfg)
   print("\n" + result["table"])
   print(f"per-episode JSON: {result['out']}")
   command = ("jaxplore evaluate episodes " + " ".join(
       f"--{k.replace('_', '-')}={getattr(cfg, k)}" for k in EPISODES_FLAGS if k != "out")
       + "".join(f" --speaker={s}" for s in cfg.speakers))
-  common.finish(result["rows"], command, a.csv, print_json=a.json)
-  if a.throughput_csv or a.json:
-    common.finish([ev.throughput_row(result)], command, a.throughput_csv, print_json=a.json)
+  before = os.environ.get("JAXPLORE_COMMIT")
+  os.environ["JAXPLORE_COMMIT"] = before or sha
+  try:
+    common.finish(result["rows"], command, a.csv, print_json=a.json)
+    if a.throughput_csv or a.json:
+      common.finish([ev.throughput_row(result)], command, a.throughput_csv, print_json=a.json)
+  finally:
+    if before is None:
+      del os.environ["JAXPLORE_COMMIT"]
 
 
 def _plot_curves(a):
@@ -398,6 +405,39 @@ def main(argv=None):
   be.add_argument("--csv", default=None, help="append rows to this CSV")
   be.add_argument("--json", action="store_true", help="print machine-readable results")
   be.set_defaults(fn=lambda a: __import__("jaxplore.bench.env", fromlist=["main"]).main(a))
+  bn = bsub.add_parser("navigator", help="end-to-end navigator training frames/s by stage "
+                       "(env, mapping, navigator, rewards, PPO), compile time apart")
+  bn.add_argument("--batch", default="16,64", help="comma-separated batch sizes (envs)")
+  bn.add_argument("--steps", type=int, default=100, help="env steps per call (x25)")
+  bn.add_argument("--modes", default="env,mapping,eval,collect,train",
+                  help="comma-separated subset of env,mapping,eval,collect,train")
+  bn.add_argument("--mapper", default="auto",
+                  help="mapping pipeline: auto (weights/mapper), scan-match, none or DIR")
+  bn.add_argument("--config", default="configs/navigator/default.py",
+                  help="navigator config (its reward, grid, planner, PPO settings)")
+  bn.add_argument("--calls", type=int, default=2, help="timed calls per point")
+  bn.add_argument("--csv", default=None, help="append rows to this CSV")
+  bn.add_argument("--json", action="store_true", help="print machine-readable results")
+  bn.set_defaults(fn=lambda a: __import__("jaxplore.bench.navigator",
+                                          fromlist=["main"]).main(a))
+  bp = bsub.add_parser("planner", help="plans/s of the on-device planner vs scikit-fmm and "
+                       "pyastar2d on the same apartment problems")
+  bp.add_argument("--batch", default="1,64,1024", help="comma-separated batch sizes (plans)")
+  bp.add_argument("--crop", type=int, default=256, help="planning window side, cells")
+  bp.add_argument("--family", default="small", choices=["small", "large"])
+  bp.add_argument("--methods", default="wavefront",
+                  help="comma-separated subset of wavefront,sweep (distance-field methods)")
+  bp.add_argument("--unroll", type=int, default=8, help="wavefront steps between stop checks")
+  bp.add_argument("--peers", default="scikit-fmm,pyastar2d",
+                  help="comma-separated CPU planners timed on the same problems ('' = none)")
+  bp.add_argument("--peer-workers", type=int, default=0, help="peer processes (0 = all cores)")
+  bp.add_argument("--scenes", type=int, default=16, help="distinct apartments over the batch")
+  bp.add_argument("--repeats", type=int, default=3, help="timed calls per point")
+  bp.add_argument("--warmup", type=int, default=1, help="untimed calls after compiling")
+  bp.add_argument("--seed", type=int, default=0, help="seed of the agent and goal cells")
+  bp.add_argument("--csv", default=None, help="append rows to this CSV")
+  bp.add_argument("--json", action="store_true", help="print machine-readable results")
+  bp.set_defaults(fn=lambda a: __import__("jaxplore.bench.planner", fromlist=["main"]).main(a))
   bm = bsub.add_parser("mapper", help="frames/s + MFU: mapping inference and its train step")
   bm.add_argument("--batch", default="1,16,256", help="comma-separated batch sizes")
   bm.add_argument("--steps", type=int, default=20, help="timed steps per measurement")

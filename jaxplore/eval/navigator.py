@@ -117,22 +117,23 @@ def record_step(prev: rollout.AgentState, new: rollout.AgentState) -> dict:
   return out
 
 
-def make_chunk(agent, nav, params, window: int):
-  """jitted (state [B], map params) -> (state, outputs [B, window, ...]): one navigator
-  window (decide, then `window` steps) or `window` scripted steps."""
-  run = rollout.batched(functools.partial(rollout.rollout, agent, steps=window,
-                                          record=record_step), shared=(1,))
+def window_fn(agent, nav, params, window: int):
+  """(state [B], map params) -> (state, outputs [B, window, ...]): one navigator window
+  (decide, then `window` steps) or `window` scripted steps (nav None). Not jitted."""
   if nav is None:
-    return jax.jit(run, donate_argnums=0)
+    return rollout.batched(functools.partial(rollout.rollout, agent, steps=window,
+                                             record=record_step), shared=(1,))
 
   def chunk(state, map_params):
-    def decide_one(s):
-      k_decide, key = jax.random.split(s.key)
-      return s.replace(policy=nav_lib.decide(nav, params, s.policy, rollout.observation(s),
-                                             k_decide), key=key)
-    return run(jax.vmap(decide_one)(state), map_params)
+    state, _, outs = nav_lib.run_window(agent, nav, params, state, map_params, record_step)
+    return state, outs
 
-  return jax.jit(chunk, donate_argnums=0)
+  return chunk
+
+
+def make_chunk(agent, nav, params, window: int):
+  """`window_fn`, jitted with the state donated."""
+  return jax.jit(window_fn(agent, nav, params, window), donate_argnums=0)
 
 
 def run_episodes(cfg: NavigatorEvalConfig, progress: bool = True) -> dict:

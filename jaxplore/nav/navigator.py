@@ -38,6 +38,7 @@ The agent-level reward (`make_reward_hook`, `rollout.AgentReward`) gives per ste
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 from typing import Any, Literal
 
@@ -50,6 +51,7 @@ from jaxplore.mapping import registration
 from jaxplore.nav import frontier as frontier_lib
 from jaxplore.nav import planner as planner_lib
 from jaxplore.nav import policies
+from jaxplore.nav import rollout
 from jaxplore.nav.rollout import AgentReward, AgentState, Observation
 from jaxplore.rewards.base import Reward, Transition
 
@@ -366,6 +368,34 @@ def local_value(nav: Navigator, params: dict, nstate: NavigatorState,
                                     local_goal_polar(plan, observation.pose),
                                     nstate.since_goal, nav.cfg.local_policy)
   return _merge(nav.local_graph, params["local"])(obs)[1]
+
+
+def run_window(agent: rollout.Agent, nav: Navigator, params: dict, state: AgentState,
+               map_params: Any, record=None):
+  """One navigator window for a batch of agents: `decide`, then goal_every rollout steps
+  (`rollout.rollout`; the agent's policy is `make_policy(nav, params)`).
+
+  Args:
+    state: AgentStates with a leading [B] axis; map_params: the mapping parameters.
+    record: the rollout's per-step record function (None: nothing).
+
+  Returns:
+    (state, the decision's global sample {obs, action, logp, value} [B, ...], the per-step
+    outputs [B, goal_every, ...] of `record`).
+  """
+  def decide_one(s: AgentState):
+    k_decide, key = jax.random.split(s.key)
+    ns = decide(nav, params, s.policy, rollout.observation(s), k_decide)
+    return s.replace(policy=ns, key=key)
+
+  state = jax.vmap(decide_one)(state)
+  p = state.policy
+  sample = dict(obs=p.global_obs, action=p.global_action, logp=p.global_logp,
+                value=p.global_value)
+  run = rollout.batched(functools.partial(rollout.rollout, agent, steps=nav.cfg.goal_every,
+                                          record=record), shared=(1,))
+  state, outs = run(state, map_params)
+  return state, sample, outs
 
 
 # ------------------------------------------------------------------------------------------

@@ -101,6 +101,13 @@ def build(config: ml_collections.ConfigDict) -> tuple[Parts, dict]:
     raise ValueError(f"episode_length={c.episode_length} must be a positive multiple of "
                      f"navigator.goal_every={c.navigator.goal_every} (one global step per "
                      "window)")
+  for name, n in (("ppo_local", c.num_envs * c.episode_length),
+                  ("ppo_global", c.num_envs * (c.episode_length // c.navigator.goal_every))):
+    k = c[name].minibatches
+    if k < 1 or n % k or n // k < 2:
+      raise ValueError(f"{name}.minibatches={k} must divide the iteration's {n} samples "
+                       f"(num_envs x {'steps' if name == 'ppo_local' else 'windows'}) with "
+                       ">= 2 samples each")
   n_scenes = generate.num_scenes(c.family, "train")
   if not 1 <= c.num_scenes <= n_scenes:
     raise ValueError(f"num_scenes={c.num_scenes} must be in 1..{n_scenes} ({c.family}/train)")
@@ -147,28 +154,6 @@ def make_agent(parts: Parts, nav_params: dict, reward_params: Any, deterministic
       reward=nav_lib.make_reward_hook(nav, parts.reward, reward_params, p.cfg))
 
 
-def run_window(agent: rollout.Agent, nav: nav_lib.Navigator, nav_params: dict,
-               state: rollout.AgentState, map_params: Any, record=None):
-  """One navigator window for a batch of agents: `decide`, then goal_every rollout steps.
-
-  Returns (state, the decision's global sample {obs, action, logp, value} [B, ...],
-  the per-step outputs [B, goal_every, ...] of `record`).
-  """
-  def decide_one(s: rollout.AgentState):
-    k_decide, key = jax.random.split(s.key)
-    ns = nav_lib.decide(nav, nav_params, s.policy, rollout.observation(s), k_decide)
-    return s.replace(policy=ns, key=key)
-
-  state = jax.vmap(decide_one)(state)
-  p = state.policy
-  sample = dict(obs=p.global_obs, action=p.global_action, logp=p.global_logp,
-                value=p.global_value)
-  run = rollout.batched(functools.partial(rollout.rollout, agent, steps=nav.cfg.goal_every,
-                                          record=record), shared=(1,))
-  state, outs = run(state, map_params)
-  return state, sample, outs
-
-
 def _record(prev: rollout.AgentState, new: rollout.AgentState) -> dict:
   p = new.policy
   out = dict(obs=p.local_obs, action=p.local_action, logp=p.local_logp, value=p.local_value,
@@ -186,19 +171,18 @@ def _to_time_major(x: jax.Array) -> jax.Array:
   return jnp.swapaxes(x, 1, 2).reshape((w * k, b) + x.shape[3:])
 
 
-def make_iteration(parts: Parts, pool, seed: int):
-  """iteration(state, step) -> (state, metrics): one PPO iteration (module docstring).
-
-  state = {'step', 'global', 'global_opt', 'local', 'local_opt', 'reward', 'reward_opt'}.
-  """
+def make_collect(parts: Parts, pool, seed: int):
+  """collect(state, step) -> the iteration's rollout (module docstring, steps 1-2): a dict of
+  the final AgentStates 'final' [B], the windows' global samples 'global' [W, B, ...], the
+  per-step outputs 'steps' [T, B, ...], the first curiosity frame, the bootstrap values
+  'v_local' / 'v_global' [B] and the update keys. Pure; jit it (the bench times it alone)."""
   nav = parts.nav
-  b, T, W = parts.num_envs, parts.episode_length, parts.windows
+  b, W = parts.num_envs, parts.windows
   n_pool = jax.tree.leaves(pool)[0].shape[0]
-  tx_l, tx_g = ppo.make_optimizer(parts.local_ppo), ppo.make_optimizer(parts.global_ppo)
   base_key = jax.random.key(seed)
   map_params = parts.pipeline.params
 
-  def iteration(state, step):
+  def collect(state, step):
     key = jax.random.fold_in(base_key, step)
     k_env, k_agent, k_local, k_global = jax.random.split(key, 4)
     idx = (step * b + jnp.arange(b)) % n_pool
@@ -210,7 +194,8 @@ def make_iteration(parts: Parts, pool, seed: int):
     first_x = getattr(s.reward_state.inner, "prev_x", None)
 
     def window(s, _):
-      s, sample, outs = run_window(agent, nav, nav_params, s, map_params, _record)
+      s, sample, outs = nav_lib.run_window(agent, nav, nav_params, s, map_params,
+                                           _record)
       return s, (sample, outs)
 
     s, (g, outs) = jax.lax.scan(window, s, None, length=W)
@@ -220,6 +205,27 @@ def make_iteration(parts: Parts, pool, seed: int):
                                                                                  final_obs)
     v_global = jax.vmap(lambda ns, o: nav_lib.global_value(nav, nav_params, ns, o))(
         s.policy, final_obs)
+    return dict(final=s, global_=g, steps=outs, first_x=first_x, v_local=v_local,
+                v_global=v_global, k_local=k_local, k_global=k_global)
+
+  return collect
+
+
+def make_iteration(parts: Parts, pool, seed: int):
+  """iteration(state, step) -> (state, loss, params finite, metrics): one PPO iteration
+  (module docstring), jitted with the state donated.
+
+  state = {'step', 'global', 'global_opt', 'local', 'local_opt', 'reward', 'reward_opt'}.
+  """
+  nav = parts.nav
+  b, T, W = parts.num_envs, parts.episode_length, parts.windows
+  tx_l, tx_g = ppo.make_optimizer(parts.local_ppo), ppo.make_optimizer(parts.global_ppo)
+  collect = make_collect(parts, pool, seed)
+
+  def iteration(state, step):
+    c = collect(state, step)
+    s, g, outs, first_x = c["final"], c["global_"], c["steps"], c["first_x"]
+    v_local, v_global, k_local, k_global = c["v_local"], c["v_global"], c["k_local"], c["k_global"]
 
     # Local: T steps, the episode's end is a time limit.
     last_t = (jnp.arange(T) == T - 1)[:, None] & jnp.ones((1, b), bool)
