@@ -11,8 +11,10 @@ set) — never an error inside jit, never silently remapped to a motion.
 """
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import functools
+import io
 import math
 
 import jax
@@ -20,7 +22,10 @@ import jax.numpy as jnp
 import mujoco
 import numpy as np
 from flax import struct
-from mujoco import mjx
+with contextlib.redirect_stdout(io.StringIO()):
+  # MJX prints "Failed to import warp" when its optional Warp backend is not installed;
+  # jaxplore uses the JAX backend only.
+  from mujoco import mjx
 
 from jaxplore import geometry
 from jaxplore.scenes import types

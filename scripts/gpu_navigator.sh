@@ -1,0 +1,65 @@
+#!/usr/bin/env bash
+# The navigator's GPU runs (issue 18) in one device call, in stages (STAGES, default all):
+#   planner  `jaxplore bench planner` at B = 1, 64, 1024 against pyastar2d (and scikit-fmm
+#            where installed) on all host cores            -> $OUT/planner.csv
+#   bench    `jaxplore bench navigator` (env, eval, train modes at BENCH_BATCH) with the
+#            shipped mapper                                 -> $OUT/navigator.csv
+#   train    the Table 1 rewards (REWARDS) trained at once, one process each sharing the GPU
+#            (XLA_PYTHON_CLIENT_MEM_FRACTION each), each under a wall-clock budget of
+#            TRAIN_SECONDS (compile included), then their workdirs packed
+#                                                           -> $OUT/navigators.tar.aa, ...
+#            (cat them | tar -x: runs/nav-<reward>/)
+#   Logs: $OUT/logs.tar. Run from the checkout's root on the device machine:
+#     OUT=$OUT JAXPLORE_COMMIT=<commit> bash scripts/gpu_navigator.sh
+#   A CPU smoke run (minutes):
+#     OUT=/tmp/o BENCH_BATCH=4 BENCH_STEPS=50 PLANNER_BATCH=1 REWARDS=coverage \
+#     TRAIN_ENVS=2 TRAIN_STEPS=50 TRAIN_SECONDS=60 GRID=16 bash scripts/gpu_navigator.sh
+set -uo pipefail
+command -v jaxplore > /dev/null || { jaxplore() { python3 -m jaxplore.cli "$@"; }; export -f jaxplore; }
+: "${OUT:?set OUT to a results folder}"
+mkdir -p "$OUT"
+STAGES=${STAGES:-"planner bench train"}
+BENCH_BATCH=${BENCH_BATCH:-512}
+BENCH_STEPS=${BENCH_STEPS:-100}
+PLANNER_BATCH=${PLANNER_BATCH:-1,64,1024}
+REWARDS=${REWARDS:-"coverage anticipation curiosity impact_grid impact_dme"}
+TRAIN_ENVS=${TRAIN_ENVS:-128}
+TRAIN_STEPS=${TRAIN_STEPS:-500}
+TRAIN_SECONDS=${TRAIN_SECONDS:-300}
+GRID=${GRID:-240}
+export PYTHONUNBUFFERED=1
+nvidia-smi --query-gpu=name,memory.total --format=csv > "$OUT/device.txt" 2>&1 || true
+
+for stage in $STAGES; do
+  case $stage in
+    planner)
+      peers=pyastar2d
+      python3 -c "import skfmm" 2>/dev/null && peers=scikit-fmm,pyastar2d
+      jaxplore bench planner --batch "$PLANNER_BATCH" --peers "$peers" --repeats 3 \
+        --csv "$OUT/planner.csv" > "$OUT/planner.log" 2>&1 ;;
+    bench)
+      jaxplore bench navigator --batch "$BENCH_BATCH" --steps "$BENCH_STEPS" \
+        --modes env,mapping,eval,train --calls 2 --csv "$OUT/navigator.csv" \
+        > "$OUT/bench.log" 2>&1 ;;
+    train)
+      n=$(echo $REWARDS | wc -w)
+      frac=$(python3 -c "print(round(0.9 / $n, 3))")
+      pids=()
+      for r in $REWARDS; do
+        XLA_PYTHON_CLIENT_MEM_FRACTION=$frac jaxplore train navigator \
+          --config "configs/navigator/$r.py" --workdir "runs/nav-$r" \
+          --config.num_envs="$TRAIN_ENVS" --config.episode_length="$TRAIN_STEPS" \
+          --config.max_seconds="$TRAIN_SECONDS" --config.navigator.grid="$GRID" \
+          --config.checkpoint_every=1 --config.max_to_keep=1 --config.tensorboard=false \
+          > "$OUT/train-$r.log" 2>&1 &
+        pids+=($!)
+      done
+      for p in "${pids[@]}"; do wait "$p"; done
+      # At most 8 files of <= 16 MB come back: one tar, split.
+      tar -cf - runs/nav-* | split -b 15M - "$OUT/navigators.tar." ;;
+    *) echo "unknown stage $stage" >&2; exit 2 ;;
+  esac
+done
+# The logs as one file (the 8-file limit).
+(cd "$OUT" && tar -cf logs.tar ./*.log device.txt && rm -f ./*.log device.txt)
+ls -la "$OUT"
