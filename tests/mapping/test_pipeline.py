@@ -14,9 +14,9 @@ import pytest
 from jaxplore import geometry
 from jaxplore.mapping import metrics, navigator_maps as nm, registration as reg
 
-generate = pytest.importorskip("jaxplore.scenes.generate")
-env_lib = pytest.importorskip("jaxplore.sim.env")
-scripted = pytest.importorskip("jaxplore.nav.scripted")
+from jaxplore.scenes import generate
+from jaxplore.sim import env as env_lib
+from jaxplore.nav import scripted
 
 STEPS = 40
 

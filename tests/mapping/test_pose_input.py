@@ -18,9 +18,9 @@ from jaxplore.mapping.projection import LocalMapConfig, project_depth
 from jaxplore.mapping.registration import (GlobalMapConfig, global_to_local,
                                            register_local_map)
 
-generate = pytest.importorskip("jaxplore.scenes.generate")
-env_lib = pytest.importorskip("jaxplore.sim.env")
-scripted = pytest.importorskip("jaxplore.nav.scripted")
+from jaxplore.scenes import generate
+from jaxplore.sim import env as env_lib
+from jaxplore.nav import scripted
 
 STEPS = 8
 # Small maps: 3 m local window, 15 m global map (the robot moves < 2 m in STEPS steps).

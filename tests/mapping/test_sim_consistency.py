@@ -7,13 +7,12 @@ camera -> agent frame -> local map -> GT crop would put obstacles on free floor.
 import jax
 import jax.numpy as jnp
 import numpy as np
-import pytest
 from scipy.ndimage import binary_dilation
 
 from jaxplore.mapping import projection, registration as reg
 
-generate = pytest.importorskip("jaxplore.scenes.generate")
-render = pytest.importorskip("jaxplore.sim.render")
+from jaxplore.scenes import generate
+from jaxplore.sim import render
 
 
 def test_projected_depth_matches_ground_truth_crop():

@@ -59,7 +59,7 @@ def test_matches_mj_ray(pose):
 
 def test_random_rays_generated_scene():
   """Random poses in a generated apartment, every pixel of a coarse camera."""
-  generate = pytest.importorskip("jaxplore.scenes.generate")
+  from jaxplore.scenes import generate
   scene = generate.generate_scene("small", "val", 0)
   camera = CameraConfig(width=16, rows=12, hfov_deg=90.0, max_depth=50.0, min_depth=0.0)
   model = mujoco.MjModel.from_xml_string(mjcf.apartment_xml(scene, collision_geoms=False))
@@ -87,7 +87,7 @@ def test_depth_range_rule():
 
 def test_box_culling_is_exact_within_budget():
   """Culling to the boxes some ray can hit changes nothing while they fit the budget."""
-  generate = pytest.importorskip("jaxplore.scenes.generate")
+  from jaxplore.scenes import generate
   from jaxplore.sim.render import _box_intervals, _ray_directions, _visible_boxes
   import dataclasses
   import jax.numpy as jnp
