@@ -12,22 +12,20 @@ Per step t (the paper's Navigator; conventions of `projection`, `registration`, 
        "previous": l_{t-1} itself (the paper): frame-to-frame matching, whose errors chain;
        "global":   the global map seen from omega_{t-1} (`registration.global_to_local`),
                    i.e. l_{t-1} fused with every earlier view: scan-to-map matching, which
-                   re-localises against what was mapped. Measured with the projection and
-                   the parameter-free scan matcher, 12 small/val episodes of 1000 steps:
-                   final error 0.20 m / 3.2 deg vs raw odometry's 0.88 m / 10.1 deg, while
-                   "previous" makes the heading worse than odometry: frame-to-frame
-                   matching of binary 5 cm maps has per-step biases of a few hundredths of
-                   a cell / degree, which add up over 1000 steps.
+                   re-localises against what was mapped, while frame-to-frame matching
+                   of binary 5 cm maps has per-step biases of a few hundredths of a cell /
+                   degree that add up over an episode (benchmarks/README.md, "Pose
+                   estimation: what the design rests on").
      What the pose estimator sees (l_t in the call above) is `pose_input`:
        "local":      l_t, against l_{t-1} or the global map of l's (the paper);
        "projection": the geometric projection p_t of the depth, whatever l_t is, against
                      p_{t-1} ("previous") or a second global map, of p's (`MapState.pose_map`,
                      same storage; "global"), into which p_t is registered at omega_t every
                      step while l_t goes into the global map. Why: the scan matcher
-                     (`pose.scan_match_delta`) needs sharp maps; measured, it works well on
-                     the projection (final error 0.29x raw odometry's) and poorly on the
-                     neural mapper's soft, anticipated maps (heading error 19 deg). The
-                     neural map then only fills the global map. The pose map costs one more
+                     (`pose.scan_match_delta`) needs sharp maps: it works well on the
+                     projection and poorly on the neural mapper's soft, anticipated maps
+                     (benchmarks/README.md, "Pose estimation"). The neural map then only
+                     fills the global map. The pose map costs one more
                      global map per agent (`registration.global_map_bytes`); with "local" it
                      is None (no memory);
   3. Eq. 1: omega_t = compose(omega_{t-1}, Delta_t), omega_0 = (0, 0, 0), the map centre;

@@ -26,13 +26,10 @@ the global map built so far seen from omega_{t-1} (`navigator_maps`, pose_refere
 "global"), which holds l_{t-1} and everything registered before it, so that the matcher
 re-localises against the map instead of chaining frame-to-frame errors.
 
-Measured (scripts/eval_mapper.py and the same rollouts offline; projection maps of the true
-depth, L = 101, small/val, 1000-step episodes, no learning), final error vs raw odometry:
-  global reference, 4 eval_mapper episodes:  0.44 m / 4.8 deg vs 1.54 m / 7.8 deg;
-  global reference, eval_mapper episodes 0..15: 0.29 m / 3.4 deg vs 1.30 m / 9.3 deg;
-  global reference, 16 other episodes:       0.22 m / 3.0 deg vs 0.87 m / 8.9 deg;
-  previous (l_{t-1}), 4 eval_mapper episodes: 1.16 m / 5.0 deg (on 4 others it is worse
-                                              than odometry: per-step biases add up).
+Why the global reference: scan-to-map matching re-localises against what was mapped, so its
+errors do not chain; over 1000-step episodes it cuts raw odometry's final error several times,
+while frame-to-frame matching (the paper's l_{t-1}) lets small per-step biases add up
+(benchmarks/README.md, "Pose estimation: what the design rests on", has the measurements).
 One episode's outcome is sensitive to micron-level changes of the inputs (a rare wrong
 lock-on costs ~10 deg), so compare means over many episodes.
 """
@@ -104,11 +101,9 @@ class ScanMatchConfig:
   prior_xy_m: float = 0.01           # std of the residual's x and y, metres
   prior_yaw_deg: float = 0.5         # std of the residual's yaw, degrees
   min_obstacle_cells: float = 10.0   # overlap obstacle cells at which g = 1/2
-  # std (cells) of a Gaussian blur of both obstacle channels before scoring; 0 = off.
-  # Measured: on 24 true-depth pairs (3 small/val apartments, 10 deg turns and 25 cm moves,
-  # sensor yaw off by -1/0/+1 deg, weak prior) 0.7 cuts a single match's yaw error from
-  # 0.4-1.2 to 0.2-0.4 deg rms, but over small/val 0..15 (1000 steps, against the global
-  # map) it ends worse: 5.6 deg / 0.31 m mean final error vs 3.4 deg / 0.29 m unblurred.
+  # std (cells) of a Gaussian blur of both obstacle channels before scoring; 0 = off: a blur
+  # sharpens single matches but loses over whole episodes (benchmarks/README.md, "Pose
+  # estimation").
   smooth_cells: float = 0.0
 
   def __post_init__(self):
@@ -151,11 +146,8 @@ class PoseConfig:
 
   scan_match None: the CNN alone on the sensor delta (the first checkpoints).
   learn_residual False: no CNN, Delta_t = the scan-matching estimate; only the temperature
-  is learned. (Measured with configs/mapper/cpu_small.py trained for 400 CPU steps, on
-  scripts/eval_mapper.py's small/val episodes: the CNN's per-step error beats the sensor's,
-  0.59 vs 1.14 cm, but its small per-step biases add up: 5.2 m / 151 deg final error
-  against l_{t-1}, 3.7 m / 98 deg against the global map, vs 1.5 m / 7.8 deg for raw
-  odometry.)
+  is learned: a CNN residual's per-step error beats the sensor's, but its small per-step
+  biases add up over an episode (benchmarks/README.md, "Pose estimation").
   """
   width: float = 1.0
   channels: tuple[int, ...] = (32, 64, 128, 128)  # 3x3 stride-2 conv stages
