@@ -25,8 +25,10 @@ Expected result: not measured at this budget. The criteria (issue 16): < 2 m² p
 free outside the apartment's footprint on explore's default episode (small/val/0, 300
 steps), < 5 % of the predicted free area outside on the test episodes of both families,
 IoU and Acc above the projection's at the same pose. The shipped whole-window weights
-(weights/mapper/, half.py's run) give 29.0 m² (30 %) free outside there at the true pose,
-with the mapper's output masked to its region (`mask_output`; 41 m² before, issue 16).
+(weights/mapper/, half.py's run) at the true pose there: 40.8 m² (38 %) free outside with
+the fusion and the unmasked output of before issue 16 (the issue's 41 m²), 28.7 m² with
+the fusion that lowers contradicted beliefs, 29.0 m² (30 %) with the output masked to the
+anticipation region too (IoU 0.609; the projection's: 0.482).
 Measured on the CPU at tiny scale (/tmp script of the issue-16 helper: width 0.125, L = 101,
 4 small train apartments, 320 Adam steps of 8, 7.5 min on 2 shared cores), the default
 episode at the true pose, `scripts/eval_outside.py --pose true`:
