@@ -41,8 +41,13 @@ from jaxplore.scenes import generate
 from jaxplore.sim.env import EnvConfig, LocoBotEnv, NoiseConfig
 
 
-# The best speaker by ED-S in benchmarks/results/table34.csv (small/val and large/test).
-DEFAULT_SPEAKER = "novelty"
+# --speaker auto: the best speaker by ED-S per family in benchmarks/results/table34.csv
+# (scripted explorer, 8 episodes x 500 steps, the shipped CPU captioner): small/val
+# D >= 1.0 m (ED-S 0.549); large/test A >= 5.0, the paper's A mapped onto the shipped CLIP's
+# activations of those episodes (-0.0297; ED-S 0.205). The activation threshold belongs to
+# weights/captioner's CLIP: with another captioner, choose --speaker explicitly.
+DEFAULT_SPEAKERS = {"small": "depth:1.0", "large": "activation:-0.0297"}
+FALLBACK_SPEAKER = "depth:1.0"   # auto without a CLIP (no captioner): no activation to read
 
 
 @dataclasses.dataclass(frozen=True)
@@ -61,10 +66,10 @@ class ExploreConfig:
   mapper_checkpoint: str = "auto"
   # "auto" uses weights/captioner/ if it holds a checkpoint, "none" none, else a workdir.
   captioner_checkpoint: str = "auto"
-  # The speaker policy (`speaker.parse_speaker` spec): the best by ED-S of
-  # benchmarks/results/table34.csv on both families.
-  speaker: str = DEFAULT_SPEAKER
-  caption_batch: int = 8   # views per CLIP / decoder call (one compiled shape)
+  # The speaker policy: a `speaker.parse_speaker` spec, or "auto" (DEFAULT_SPEAKERS).
+  speaker: str = "auto"
+  # Views per CLIP / decoder call (one compiled shape): a chunk's views in one call.
+  caption_batch: int = 25
   video: bool = True       # write episode.mp4
   # What a checkpoint's pose estimator sees (`pipelines.select_mapping`): auto | local |
   # projection.
@@ -81,7 +86,8 @@ class ExploreConfig:
       raise ValueError("--chunk and --frame-every must be >= 1")
     if self.caption_batch < 1:
       raise ValueError(f"--config.caption_batch={self.caption_batch} must be >= 1")
-    make_speaker(self.speaker, self.family)
+    if self.speaker != "auto":
+      make_speaker(self.speaker, self.family)
 
 
 def make_speaker(spec: str, family: str) -> speaker_lib.Speaker:
@@ -129,7 +135,10 @@ def explore(cfg: ExploreConfig) -> dict:
   captioner_path = live.resolve(cfg.captioner_checkpoint)
   captioner = (live.LiveCaptioner(captioner_path, batch=cfg.caption_batch)
                if captioner_path else None)
-  speaker = make_speaker(cfg.speaker, cfg.family)
+  spec = DEFAULT_SPEAKERS[cfg.family] if cfg.speaker == "auto" else cfg.speaker
+  if cfg.speaker == "auto" and captioner is None:
+    spec = FALLBACK_SPEAKER
+  speaker = make_speaker(spec, cfg.family)
   if speaker.needs_activation and captioner is None:
     raise ValueError(f"--speaker={cfg.speaker} reads our CLIP's activation: it needs the "
                      "captioner's CLIP (--captioner-checkpoint auto or a workdir)")
@@ -246,8 +255,10 @@ def _describe(captioner, captions: list[dict], embeddings: list[np.ndarray], sce
   if captioner is not None and captions:
     from jaxplore.eval import nouns as nouns_lib
     scores = captioner.clip_s(np.concatenate(embeddings), texts)
-    for c, n, sc in zip(captions, nouns_lib.nouns_batch(texts), scores):
-      c.update(nouns=list(n.landmarks), clip_s=round(float(sc), 4))
+    distinct = sorted(set(texts))     # spaCy tags each distinct caption once
+    tagged = dict(zip(distinct, (n.landmarks for n in nouns_lib.nouns_batch(distinct))))
+    for c, sc in zip(captions, scores):
+      c.update(nouns=list(tagged[c["caption"]]), clip_s=round(float(sc), 4))
   caps = [episode_lib.Caption(step=c["step"], text=c["caption"], nouns=c.get("nouns", []),
                               relevant=c.get("relevant", []), clip_s=c.get("clip_s", 0.0))
           for c in captions]

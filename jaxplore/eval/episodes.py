@@ -381,7 +381,10 @@ def evaluate_episodes(cfg: EpisodesEvalConfig, progress: bool = True,
   texts = captioner.captions(feats.grid)
   timing["decode_s"] = time.perf_counter() - t
   t = time.perf_counter()
-  nouns = [n.landmarks for n in nouns_lib.nouns_batch(texts)]
+  # spaCy runs on the host: tag each distinct caption once (a captioner repeats itself).
+  distinct = sorted(set(texts))
+  tagged = dict(zip(distinct, (n.landmarks for n in nouns_lib.nouns_batch(distinct))))
+  nouns = [tagged[x] for x in texts]
   timing["nouns_s"] = time.perf_counter() - t
   t = time.perf_counter()
   scores = captioner.clip_s(feats.embedding, texts)
@@ -432,7 +435,7 @@ def evaluate_episodes(cfg: EpisodesEvalConfig, progress: bool = True,
     rows.append(dict(
         family=cfg.family, split=cfg.split, agent=cfg.agent, episodes=b, steps=steps,
         speaker=spec, resolved=sp.spec, **{k: d[k] for k in episode_lib.METRIC_KEYS},
-        captions_per_episode=round(caps, 2), beam=cfg.beam, captioner=captioner.workdir,
+        captions_per_episode=round(caps, 2), beam=cfg.beam, captioner=_short(captioner.workdir),
         calibration=(_calibration_note(calibration, kind) if sp.needs_activation else ""),
         device=f"{device.platform}:{device.device_kind}", seed=cfg.seed, noise=cfg.noise,
         camera=f"{camera.rows}x{camera.width}"))
@@ -455,6 +458,13 @@ def evaluate_episodes(cfg: EpisodesEvalConfig, progress: bool = True,
     json.dump({k: v for k, v in result.items() if k != "episodes"}, f, indent=1,
               default=float)
   return result
+
+
+def _short(path: str) -> str:
+  """A path relative to the working directory when it lies below it (CSV rows that read the
+  same on every clone)."""
+  rel = os.path.relpath(os.path.abspath(path))
+  return path if rel.startswith(os.pardir) else rel
 
 
 def _calibration_note(calibration: dict[float, float] | None, kind: str) -> str:

@@ -180,7 +180,8 @@ def plot_caption_map(path: str, scene: types.Scene, trajectory: np.ndarray,
   Args:
     scene: one unbatched scene.
     trajectory: [T + 1, 3] true world poses (x m, y m, yaw rad).
-    captions: dicts with 'pose' [3] (the robot's pose when it spoke), numbered 1.. in order.
+    captions: dicts with 'pose' [3] (the robot's pose when it spoke) and 'number' (the
+      page's numbering, `number_captions`; default 1.. in order).
   """
   import matplotlib
   matplotlib.use("Agg")
@@ -199,20 +200,48 @@ def plot_caption_map(path: str, scene: types.Scene, trajectory: np.ndarray,
     t = int(np.asarray(scene.room_type)[r])
     if t >= 0:
       ax.text((x0 + x1) / 2, y1 - 0.2, catalog.ROOM_TYPES[t], ha="center", va="top",
-              fontsize=7, color="0.3", style="italic")
+              fontsize=7, color="0.2", style="italic",
+              bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="none", alpha=0.75))
   tr = np.asarray(trajectory)
   ax.plot(tr[:, 0], tr[:, 1], "-", color="crimson", lw=1.2, alpha=0.8)
   ax.plot(tr[0, 0], tr[0, 1], "o", color="crimson", ms=5)
-  for k, c in enumerate(captions):
-    x, y, yaw = (float(v) for v in c["pose"][:3])
-    ax.annotate("", xy=(x + 0.45 * np.cos(yaw), y + 0.45 * np.sin(yaw)), xytext=(x, y),
-                arrowprops=dict(arrowstyle="->", color="0.15", lw=1.0))
-    ax.plot(x, y, "o", ms=11, mfc="#ffc800", mec="black", mew=0.8)
-    ax.text(x, y, str(k + 1), ha="center", va="center", fontsize=6.5, weight="bold")
+  if captions:   # one scatter and one quiver call: a talkative speaker has hundreds
+    p = np.asarray([c["pose"][:3] for c in captions], np.float64)
+    ax.quiver(p[:, 0], p[:, 1], np.cos(p[:, 2]), np.sin(p[:, 2]), color="0.15", width=0.004,
+              scale=1 / 0.45, scale_units="xy", angles="xy", zorder=3)
+    ax.scatter(p[:, 0], p[:, 1], s=90, c="#ffc800", edgecolors="black", linewidths=0.8,
+               zorder=4)
+    for k, c in enumerate(captions):
+      ax.text(p[k, 0], p[k, 1], str(c.get("number", k + 1)), ha="center", va="center",
+              fontsize=6 if len(captions) < 100 else 4.5, weight="bold", zorder=5)
   ax.set_xlim(extent[0], extent[1]); ax.set_ylim(extent[2], extent[3])
   ax.set_aspect("equal"); ax.set_xlabel("x (m)"); ax.set_ylabel("y (m)")
   ax.set_title(title or "Where each caption was said (numbers as in the list)", fontsize=9)
   fig.tight_layout(); fig.savefig(path); plt.close(fig)
+
+
+def number_captions(captions: list[dict]) -> list[dict]:
+  """Numbers the spoken captions for the page, the map and the video: a run of consecutive
+  captions with the same text (a talkative speaker repeating itself while the view barely
+  changes) shares one number. Sets each caption's 'number' (1..) in place; returns the first
+  caption of each number, with 'steps' (every step of its run)."""
+  entries: list[dict] = []
+  for c in captions:
+    if entries and c["caption"] == entries[-1]["caption"]:
+      c["number"] = entries[-1]["number"]
+      entries[-1]["steps"].append(c["step"])
+      continue
+    c["number"] = len(entries) + 1
+    entries.append(dict(c, steps=[c["step"]]))
+  return entries
+
+
+def _steps_text(steps: list[int]) -> str:
+  if len(steps) == 1:
+    return f"step {steps[0]}"
+  if steps == list(range(steps[0], steps[-1] + 1)):
+    return f"steps {steps[0]}–{steps[-1]} ({len(steps)}×)"
+  return f"steps {', '.join(map(str, steps[:4]))}{', …' if len(steps) > 4 else ''} ({len(steps)}×)"
 
 
 def _fmt(summary: dict, key: str, spec: str = "{}", default: str = "?") -> str:
@@ -250,7 +279,8 @@ def summary_html(summary: dict) -> str:
     if n:
       said = (f"It spoke <b>{n}</b> times (Loq {g('Loq_percent', '{:.1f}')} % of the steps), "
               f"naming {html.escape(', '.join(named)) if named else 'no landmark'} "
-              f"({len(named)} of the apartment's {g('landmarks_total')} landmarks). "
+              f"({len(named)} of the apartment's {g('landmarks_total')} landmarks)"
+              f"{_not_present(summary)}. "
               f"Cov {g('Cov', '{:.3f}')} · Div {g('Div', '{:.3f}')} · CLIP-S "
               f"{g('CLIP-S', '{:.3f}')} · <b>ED-S {g('ED-S', '{:.4f}')}</b>.")
     else:
@@ -259,6 +289,12 @@ def summary_html(summary: dict) -> str:
     paras.append(f"<p><b>What was said.</b> Speaker <code>{g('speaker')}</code>, captioner "
                  f"{g('captioner')}. {said}</p>")
   return "".join(paras)
+
+
+def _not_present(summary: dict) -> str:
+  extra = summary.get("landmarks_named_not_present") or []
+  return (f", and {len(extra)} the apartment does not have ({html.escape(', '.join(extra))})"
+          if extra else "")
 
 
 def _cards(summary: dict) -> str:
@@ -293,7 +329,8 @@ def write_report(out_dir: str, scene: types.Scene, summary: dict, trajectory: np
     fps: video frames (steps) per second.
   """
   os.makedirs(out_dir, exist_ok=True)
-  captions = list(captions or [])
+  captions = [dict(c) for c in captions or []]
+  entries = number_captions(captions)
   with open(os.path.join(out_dir, "episode.json"), "w") as f:
     json.dump(summary, f, indent=2)
   traj = np.asarray(trajectory)
@@ -301,7 +338,7 @@ def write_report(out_dir: str, scene: types.Scene, summary: dict, trajectory: np
                       title=summary.get("scene", ""), trajectory=traj[:, :2])
   plot_curve(os.path.join(out_dir, "area.png"), np.arange(1, len(area_curve) + 1), area_curve,
              "area seen (m²)", "Explored area over time")
-  plot_caption_map(os.path.join(out_dir, "captions_map.png"), scene, traj, captions)
+  plot_caption_map(os.path.join(out_dir, "captions_map.png"), scene, traj, entries)
   video_html = ""
   if views is not None:
     from jaxplore.report import video
@@ -312,20 +349,22 @@ def write_report(out_dir: str, scene: types.Scene, summary: dict, trajectory: np
                   f"{fps} steps/s: view, map and the caption being spoken "
                   '(<a href="episode.mp4">episode.mp4</a>)</figcaption></figure>')
   said = []
-  for k, c in enumerate(captions):
+  big = len(entries) <= 24       # a long list gets thumbnails at the view's own size
+  for c in entries:
+    k = c["number"] - 1
     name = f"caption_{k + 1:03d}.png"
     rgb = np.asarray(c["rgb"])
-    Image.fromarray(rgb.repeat(2, 0).repeat(2, 1) if rgb.shape[0] < 200 else rgb).save(
-        os.path.join(out_dir, name))
+    Image.fromarray(rgb.repeat(2, 0).repeat(2, 1) if big and rgb.shape[0] < 200 else rgb
+                    ).save(os.path.join(out_dir, name))
     extra = []
     if c.get("nouns"):
       extra.append("names " + ", ".join(c["nouns"]))
     if c.get("clip_s") is not None:
       extra.append(f"CLIP-S {c['clip_s']:.2f}")
-    said.append(f'<figure class="cap"><img src="{name}" alt="view at step {c["step"]}">'
-                f'<figcaption><b>{k + 1}.</b> step {c["step"]}: '
-                f'{html.escape(c["caption"])}<br><small>{html.escape(" · ".join(extra))}'
-                f"</small></figcaption></figure>")
+    said.append(f'<figure class="cap{"" if big else " small"}"><img src="{name}" '
+                f'alt="view at step {c["step"]}"><figcaption><b>{k + 1}.</b> '
+                f'{_steps_text(c["steps"])}: {html.escape(c["caption"])}<br><small>'
+                f'{html.escape(" · ".join(extra))}</small></figcaption></figure>')
   cells = []
   for i, fr in enumerate(frames):
     name = f"frame_{i:03d}.png"
@@ -342,6 +381,7 @@ def write_report(out_dir: str, scene: types.Scene, summary: dict, trajectory: np
 <style>body{{font-family:sans-serif;margin:2em auto;max-width:1100px;padding:0 1em;
 line-height:1.45;color:#222}} img,video{{max-width:100%}} h2{{margin-top:1.6em}}
 figure{{display:inline-block;margin:.5em;vertical-align:top}} figure.cap{{width:270px}}
+figure.cap.small{{width:140px;font-size:.85em}}
 figcaption{{font-size:.9em}} table{{border-collapse:collapse;font-size:.9em}}
 td,th{{border:1px solid #ccc;padding:.2em .6em;text-align:left}}
 .cards{{display:flex;gap:1em;margin:1em 0}} .card{{border:1px solid #ddd;border-radius:6px;

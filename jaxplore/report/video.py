@@ -155,35 +155,41 @@ def write_video(path: str, apt: ApartmentImage, poses: np.ndarray, views: np.nda
     poses: float [T + 1, 3] true poses, start first (world m, rad).
     views: uint8 [T + 1, h, w, 3] the view at each of those poses.
     captions: dicts with 'step' (1..T; the view index) and 'caption', in speaking order;
-      numbered 1.. on the map as in the report.
+      'number' (`report.episode.number_captions`; default 1.. in order) marks them on the map
+      as in the report.
     fps: frames (steps) per second.
   """
   import imageio_ffmpeg
 
   poses, views = np.asarray(poses), np.asarray(views)
+  if len(views) == 0:
+    raise ValueError("views: expected at least one frame, got none")
   if len(poses) != len(views):
     raise ValueError(f"poses / views: expected one pose per view, got {len(poses)} and "
                      f"{len(views)}")
-  by_step = {int(c["step"]): (k + 1, c) for k, c in enumerate(captions)}
+  by_step = {int(c["step"]): (c.get("number", k + 1), c) for k, c in enumerate(captions)}
   base = _fit(apt, (panel, panel))
-  frames, spoken, last = [], [], None
+  writer, spoken, last = None, [], None
   for t in range(len(views)):
     if t in by_step:
       num, c = by_step[t]
-      spoken.append((num, poses[t]))
+      if not spoken or spoken[-1][0] != num:   # a repeated caption keeps its first marker
+        spoken.append((num, poses[t]))
       last = (t, num, c["caption"])
     m = draw_map(apt, poses[:t + 1], spoken, base=base)
     text, speaking = "", False
     if last is not None:
       speaking = t - last[0] < SPEAKING_STEPS
       text = f"{last[1]}. step {last[0]}: {last[2]}"
-    frames.append(compose_frame(views[t], m, f"step {t}/{len(views) - 1}", text, speaking))
-  h, w = frames[0].shape[:2]
-  writer = imageio_ffmpeg.write_frames(path, (w, h), fps=fps, codec="libx264",
-                                       pix_fmt_out="yuv420p", macro_block_size=2,
-                                       output_params=["-movflags", "+faststart"])
-  writer.send(None)
-  for f in frames:
-    writer.send(np.ascontiguousarray(f))
-  writer.close()
+    frame = compose_frame(views[t], m, f"step {t}/{len(views) - 1}", text, speaking)
+    if writer is None:   # streamed: no T frames in memory
+      writer = imageio_ffmpeg.write_frames(path, (frame.shape[1], frame.shape[0]), fps=fps,
+                                           codec="libx264", pix_fmt_out="yuv420p",
+                                           macro_block_size=2,
+                                           output_params=["-movflags", "+faststart",
+                                                          "-preset", "veryfast"])
+      writer.send(None)
+    writer.send(np.ascontiguousarray(frame))
+  if writer is not None:
+    writer.close()
   return path

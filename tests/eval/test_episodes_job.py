@@ -113,3 +113,29 @@ def test_bad_input_is_a_clear_error(capsys):
   assert "apartments" in capsys.readouterr().err
   with pytest.raises(ValueError, match="--agent"):
     ev.make_agent("teleporter", None)
+
+
+def test_live_captioner_activation_is_the_speakers_and_batches_are_padded():
+  import jax
+  import jax.numpy as jnp
+
+  from jaxplore import speaker
+  from jaxplore.caption import live
+  cap = live.LiveCaptioner(live.resolve("auto"), batch=4)
+  rng = np.random.default_rng(0)
+  big = rng.integers(0, 256, (5, 96, 96, 3), dtype=np.uint8)
+  frames = np.asarray(live.resize_frames(jnp.asarray(big), cap.image_size))
+  assert frames.shape == (5, cap.image_size, cap.image_size, 3) and frames.dtype == np.uint8
+  assert np.array_equal(np.asarray(live.resize_frames(jnp.asarray(frames), cap.image_size)),
+                        frames)                                   # already at size: as is
+  act = cap.activation(frames)                                    # batches of 4: 4 + 1 padded
+  ref = jax.vmap(lambda f: speaker.activation_value(cap.clip.graphdef, cap.clip.state, f))(
+      jnp.asarray(frames))
+  np.testing.assert_allclose(act, np.asarray(ref), rtol=1e-5, atol=1e-6)
+  one = np.concatenate([cap.encode(frames[i:i + 1]).embedding for i in range(5)])
+  np.testing.assert_allclose(cap.encode(frames).embedding, one, rtol=1e-5, atol=1e-6)
+  texts = cap.captions(cap.encode(frames).grid)
+  assert len(texts) == 5 and texts == [cap.captions(cap.encode(frames[i:i + 1]).grid)[0]
+                                       for i in range(5)]
+  assert cap.captions(cap.encode(frames[:0]).grid) == [] and len(cap.clip_s(
+      np.zeros((0, 32), np.float32), [])) == 0

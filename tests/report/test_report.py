@@ -173,3 +173,12 @@ def test_apartment_image_puts_the_start_pose_inside_a_room(tmp_path):
   assert 0 <= col < w and 0 <= row < h
   pixel = tuple(int(v) for v in apt.rgb[int(row), int(col)])
   assert pixel not in (video.OUTSIDE, video.OBSTACLE)       # a room's floor colour
+
+
+def test_repeated_captions_share_one_number():
+  caps = [dict(step=s, caption=t) for s, t in ((1, "a"), (2, "a"), (3, "b"), (7, "a"))]
+  entries = report.number_captions(caps)
+  assert [c["number"] for c in caps] == [1, 1, 2, 3]
+  assert [(e["caption"], e["steps"]) for e in entries] == [("a", [1, 2]), ("b", [3]),
+                                                           ("a", [7])]
+  assert report._steps_text([4, 5, 6]) == "steps 4–6 (3×)" and report._steps_text([9]) == "step 9"
