@@ -186,9 +186,11 @@ class StepRate:
   results are on the host (e.g. `jax.device_get`), or asynchronous dispatch hides the work.
   """
 
-  def __init__(self, clock=time.perf_counter):
+  def __init__(self, clock=time.perf_counter, start: float | None = None):
     self._clock = clock     # seconds; a parameter so that tests can drive it
-    self._t0 = clock()
+    # The wall rate counts from `start` (the first call's start, when the StepRate is made
+    # after that call returns), else from now.
+    self._t0 = clock() if start is None else start
     self.first_call_s: float | None = None
     self.steps = 0          # steps of the calls after the first
     self.seconds = 0.0      # their time, s

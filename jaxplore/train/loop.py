@@ -278,7 +278,7 @@ def run(job: Job) -> dict:
             f"this state was NOT saved. Last good checkpoint: "
             f"{'none' if good is None else ckpt.step_dir(good)}. Fix: {job.advice}, then "
             "rerun with the same --workdir to resume from it.")
-      rate = rates.setdefault(out.rate, StepRate())
+      rate = rates.setdefault(out.rate, StepRate(start=t_call))
       rate.add(loss.size, time.perf_counter() - t_call)
       state = out.state
       step = int(job.step_of(state))
