@@ -180,15 +180,31 @@ def test_cell_seen_free_then_occupied_ends_occupied():
       np.testing.assert_allclose(out[:, 0], 1 - 0.9 ** np.arange(1, 21),
                                  atol=1e-6 if storage == "float32" else 6 * 0.5 / 255)
     else:
-      # Coarse levels: at least one level a view towards the views' value, so never slower
-      # than the float average, and the level of 1.0 is reached (plain rounding would
-      # stop 4 bits at 13/15 and 3 bits at 5/7).
+      # Coarse levels: a level a view towards the views' value while 2 or more levels
+      # away, so never slower than the float average, ending one level below 1.0.
+      n = 15 if storage == "obst4_expl4" else 7
       assert first <= 7, (storage, out[:, 0])
-      assert out[-1, 0] == 1.0, (storage, out[:, 0])
+      np.testing.assert_allclose(out[-1, 0], (n - 1) / n, atol=1e-6, err_msg=storage)
   # And back: a cell seen occupied, then free 12 times, ends free (obstacle < 0.5).
   for storage in ("float32", "uint8", "obst4_expl4", "obst3_expl1"):
     out, _ = _views(storage, [1.0, 1.0], [0.0, 1.0], 12)
     assert out[-1, 0] < 0.5 and out[-1, 1] == 1.0, (storage, out)
+
+
+def test_quantised_fusion_steps_towards_far_views_only():
+  g4 = reg.GlobalMapConfig(size=21, storage="obst4_expl4")
+  stored = jnp.array([[7 / 15, 1.0]] * 4)
+  # Views at levels 7, 8, 9 and 0 of the obstacle channel (explored 1).
+  new = jnp.array([[7 / 15, 1.0], [8 / 15, 1.0], [9 / 15, 1.0], [0.0, 1.0]])
+  out = np.asarray(reg.fuse_stored(stored, new, g4)) * 15
+  # Blends 7 -> 7.0, 7.1, 7.2 round to 7: a 1-level difference is noise and does not move
+  # the cell; 2 levels away it steps one level; level 0 is a blend of 6.3 -> 6.
+  np.testing.assert_allclose(out[:, 0], [7, 7, 8, 6], atol=1e-5)
+  np.testing.assert_allclose(out[:, 1], 15, atol=1e-5)
+  # 1-bit channels step on any difference (the "expl1" oracle can be corrected).
+  g1 = reg.GlobalMapConfig(size=21, storage="expl1")
+  out = np.asarray(reg.fuse_stored(jnp.array([[0.0, 1.0]]), jnp.array([[0.9, 0.0]]), g1))
+  np.testing.assert_allclose(out, [[0.0, 0.0]])
 
 
 def test_explored_belief_falls_when_views_contradict_it():
