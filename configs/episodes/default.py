@@ -7,10 +7,14 @@
 
 The scripted explorer, the shipped CPU captioner (weights/captioner/, greedy), every speaker
 of `eval.episodes.table_speakers` (speakers=() means those) over one rollout per apartment.
-Expected time on 2 CPU cores: about 2.5 min per 1000 steps of 4 small episodes (rollout
-~30 env-steps/s) plus a minute of compilation; large apartments render about 2x slower.
+Expected time on the shared 2-core CPU (benchmarks/results/episodes.csv): the rollout runs at
+~33 env-steps/s on small apartments and ~10 on large ones, plus 1-2 min of compilation;
+captioning, nouns and metrics add ~20 s per 4000 views. So this file (4 x 1000 small) takes
+about 4 min; the committed 8 x 500 runs took 4.8 min (small/val) and 8.7 min (large/test).
 Expected result: the printed table (Loq x 100, Cov, Div, CLIP-S, ED-S, IoU, %AS) and a run
-folder with one JSON per episode; benchmarks/results/table34.csv holds the committed rows.
+folder with one JSON per episode; benchmarks/results/table34.csv holds the committed rows
+(ED-S: always 0.53 / 0.20, best threshold 0.549 small (D >= 1.0) / 0.205 large (A >= 5.0),
+novelty 0.33 / 0.086).
 """
 import dataclasses
 
