@@ -28,6 +28,7 @@ import jax.numpy as jnp
 import ml_collections
 
 from jaxplore import checkpoint as ckpt_lib
+from jaxplore import parallel
 from jaxplore.mapping import load as mapping_load
 from jaxplore.mapping import mapper as mapper_lib
 from jaxplore.mapping import metrics as metrics_lib
@@ -107,11 +108,15 @@ def sidecar(parts: dict[str, Any]) -> dict:
 # Jitted pieces.
 
 
-def make_update(models: train_lib.Models, tcfg: train_lib.TrainConfig, batch_size: int):
+def make_update(models: train_lib.Models, tcfg: train_lib.TrainConfig, batch_size: int,
+                mesh=None):
   """update(state, samples [T, B, ...], key) -> (state, metrics {name: [K]}); jitted, donated.
 
   Shuffles the T*B samples on device and scans K = T*B / batch_size train steps. Also returns
   'params_finite' [K] (bool) so the host never saves parameters an update turned non-finite.
+
+  mesh: a 'data' mesh (`jaxplore.parallel`): the samples come sharded over B, each step's
+  batch is sharded over the devices and the state replicated (XLA averages the gradients).
   """
   step = train_lib.make_train_step(models, tcfg)
 
@@ -120,6 +125,7 @@ def make_update(models: train_lib.Models, tcfg: train_lib.TrainConfig, batch_siz
     n = jax.tree.leaves(flat)[0].shape[0]
     batches = jax.tree.map(lambda x: x.reshape((n // batch_size, batch_size) + x.shape[1:]),
                            flat)
+    batches = parallel.constrain(batches, mesh, axis=1)   # [K, batch_size(sharded), ...]
 
     def body(st, batch):
       st, m = step(st, batch)
@@ -129,7 +135,11 @@ def make_update(models: train_lib.Models, tcfg: train_lib.TrainConfig, batch_siz
 
     return jax.lax.scan(body, state, batches)
 
-  return jax.jit(update, donate_argnums=0)
+  if mesh is None:
+    return jax.jit(update, donate_argnums=0)
+  rep = parallel.replicated(mesh)
+  return jax.jit(update, donate_argnums=0, out_shardings=rep,
+                 in_shardings=(rep, parallel.batch_sharding(mesh, axis=1), rep))
 
 
 def make_evaluate(models: train_lib.Models, local: LocalMapConfig, camera, chunk: int):
@@ -194,23 +204,35 @@ def train(config: ml_collections.ConfigDict, workdir: str, progress: bool = True
   k_init, k_data, k_loop, k_val = jax.random.split(jax.random.key(config.seed), 4)
   models, _ = mapping_load.abstract_models(parts["mapper"], parts["pose"])
   map_fn, _ = train_lib.make_apply(models)
-  data = data_lib.MapperData(parts["data"], parts["local"], parts["env"], map_fn)
-  val = data_lib.MapperData(parts["val"], parts["local"], parts["env"], map_fn)
-  update = make_update(models, parts["train"], config.batch_size)
+  mesh = parallel.make_mesh()   # every device: robots and minibatches sharded over them
+  parallel.check_batch(config.data.num_envs, mesh, "data.num_envs")
+  parallel.check_batch(config.batch_size, mesh, "batch_size")
+  # Validation shards its robots too where they divide the devices, else runs replicated.
+  val_mesh = mesh if config.val.num_envs % parallel.size(mesh) == 0 else None
+  update = make_update(models, parts["train"], config.batch_size, mesh)
   evaluate = make_evaluate(models, parts["local"], parts["env"].camera, config.val.chunk)
   mapper_mode = parts["data"].prev_local == "mapper"
+  built: dict[str, data_lib.MapperData] = {}
+
+  def data(split: str) -> data_lib.MapperData:
+    # Built on first use (apartments generated, env checked), so that a resume the loop
+    # refuses is refused before any of that.
+    if split not in built:
+      built[split] = data_lib.MapperData(parts[split], parts["local"], parts["env"], map_fn,
+                                         mesh=mesh if split == "data" else val_mesh)
+    return built[split]
 
   def init():
     _, ts = train_lib.create(k_init, parts["mapper"], parts["pose"], parts["train"])
-    carry = data.reset(jax.random.fold_in(k_data, 0),
-                       ts.params["mapper"] if mapper_mode else None)
+    carry = data("data").reset(jax.random.fold_in(k_data, 0),
+                               ts.params["mapper"] if mapper_mode else None)
     return {"step": ts.step, "params": ts.params, "opt_state": ts.opt_state,
             "rollout": carry}
 
   def train_call(state, step):
     k_roll, k_shuffle = jax.random.split(jax.random.fold_in(k_loop, step))
-    carry, samples = data.rollout(state["rollout"], k_roll,
-                                  state["params"]["mapper"] if mapper_mode else None)
+    carry, samples = data("data").rollout(state["rollout"], k_roll,
+                                          state["params"]["mapper"] if mapper_mode else None)
     ts, m = update(train_lib.TrainState(step=state["step"], params=state["params"],
                                         opt_state=state["opt_state"]), samples, k_shuffle)
     finite = m.pop("params_finite")
@@ -223,8 +245,19 @@ def train(config: ml_collections.ConfigDict, workdir: str, progress: bool = True
     # The val rollout is the same every time (fixed key), so numbers are comparable.
     p = state["params"]["mapper"] if mapper_mode else None
     k1, k2 = jax.random.split(k_val)
+    val = data("val")
     _, samples = val.rollout(val.reset(k1, p), k2, p)
     return {k: float(v) for k, v in jax.device_get(evaluate(state["params"], samples)).items()}
+
+  def like(side):
+    data("data")   # outside the trace: its apartments are constants, not tracers
+    return jax.eval_shape(init)
+
+  def shardings(state):
+    # The rollout carry (robots mid-episode) over the devices, the rest replicated.
+    rep = parallel.replicated(mesh)
+    return {k: parallel.batch_shardings(v, mesh) if k == "rollout" else
+            jax.tree.map(lambda _: rep, v) for k, v in state.items()}
 
   side = sidecar(parts)
   return loop.run(loop.Job(
@@ -232,7 +265,8 @@ def train(config: ml_collections.ConfigDict, workdir: str, progress: bool = True
       log_every=config.log_every, eval_every=config.eval_every,
       checkpoint_every=config.checkpoint_every, init=init, train=train_call,
       step_of=lambda s: int(s["step"]), sidecar=lambda s: side, models=model_configs,
-      evaluate=val_metrics, max_seconds=float(config.get("max_seconds", 0.0)),
+      evaluate=val_metrics, like=like, shardings=shardings,
+      max_seconds=float(config.get("max_seconds", 0.0)),
       max_to_keep=config.max_to_keep, tensorboard=config.tensorboard, progress=progress,
       advice="lower optim.learning_rate or set optim.max_grad_norm (e.g. "
              "--config.optim.max_grad_norm=1.0)"))
