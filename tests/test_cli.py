@@ -6,25 +6,30 @@ from jaxplore import cli
 
 
 def test_explore_writes_report(tmp_path, capsys):
-  """The main job on the shipped weights: report, metrics, and captions every 25 steps."""
+  """The main job on the shipped weights: report, metrics, and the speaker's captions."""
   out = tmp_path / "run"
   assert cli.main(["explore", "--steps", "25", "--frame-every", "10", "--out", str(out)]) == 0
   printed = capsys.readouterr()
   summary = json.loads((out / "episode.json").read_text())
-  # weights/captioner/ ships with the repo, so the default run captions steps 0 and 25,
-  # prints each caption as it is produced and puts it under its frame in the report.
-  assert [c["step"] for c in summary["captions"]] == [0, 25]
+  # weights/captioner/ ships with the repo, so the default speaker (--speaker auto: depth:1.0
+  # on small apartments) captions the views it chooses; each caption is printed as it is
+  # spoken and shown in the report.
+  steps = [c["step"] for c in summary["captions"]]
+  assert summary["speaker"] == "depth:1.0" and steps == sorted(steps) and steps
+  assert all(1 <= s <= 25 for s in steps) and summary["captions_spoken"] == len(steps)
   html = (out / "report.html").read_text()
   for c in summary["captions"]:
     assert c["caption"].strip() and c["caption"] in html
     assert f"step {c['step']}: {c['caption']}" in printed.out + printed.err
-  for key in ("steps", "collisions", "area_seen_m2", "area_seen_percent", "path_length_m"):
+  for key in ("steps", "collisions", "area_seen_m2", "area_seen_percent", "path_length_m",
+              "Loq_percent", "Cov", "Div", "CLIP-S", "ED-S"):
     assert key in summary
   assert summary["steps"] == 25 and summary["area_seen_m2"] > 1.0
   assert 0 < summary["area_seen_percent"] <= 100
-  for name in ("report.html", "floorplan.png", "area.png", "frame_000.png"):
+  for name in ("report.html", "floorplan.png", "area.png", "frame_000.png", "episode.mp4",
+               "captions_map.png"):
     assert os.path.getsize(out / name) > 0
-  assert "floorplan.png" in (out / "report.html").read_text()
+  assert "floorplan.png" in html and "episode.mp4" in html
 
 
 def test_scene_command(tmp_path):

@@ -1,7 +1,7 @@
 """Mapping: depth projection, the neural mapper, pose estimation, registration, map metrics.
 
-Modules (all functions are written for ONE agent; batch them with `jax.vmap`):
-  geometry      pose algebra (Eq. 1 of the paper): compose, relative delta, angle wrap.
+Modules (all functions are written for ONE agent; batch them with `jax.vmap`; the pose
+algebra of Eq. 1 is `jaxplore.geometry`):
   projection    depth image -> egocentric local map (geometric, no parameters).
   registration  local map -> global map (warp + moving-average fusion in a window),
                 ground-truth local maps and ground-truth global maps from the scene grid.

@@ -193,7 +193,7 @@ def load_navigator(workdir: str, step: int | None = None) -> tuple[Navigator, di
     or arrays that do not fit its sidecar's policies; checkpoint.StorageError: unreadable.
   """
   from jaxplore import checkpoint as ckpt_lib
-  ckpt = ckpt_lib.Checkpointer(workdir, max_to_keep=None)
+  ckpt = ckpt_lib.Checkpointer(workdir, max_to_keep=None, create=False)
   try:
     step, side = ckpt_lib.read_sidecar_of_kind(ckpt, step, KIND, "navigator",
                                                "jaxplore train navigator")
