@@ -21,12 +21,46 @@ both are n-grammed the same way.
 from __future__ import annotations
 
 import math
+import re
 from collections import Counter, defaultdict
 from typing import Hashable, Sequence
 
 import numpy as np
 
 Tokens = Sequence[Hashable]
+
+# pycocoevalcap's PTBTokenizer drops these tokens after Stanford's PTB tokenisation.
+PTB_PUNCTUATIONS = frozenset(["''", "'", "``", "`", "-LRB-", "-RRB-", "-LCB-", "-RCB-", ".",
+                              "?", "!", ",", ":", "-", "--", "...", ";"])
+_BRACKETS = {"(": " -lrb- ", ")": " -rrb- ", "[": " -lsb- ", "]": " -rsb- ", "{": " -lcb- ",
+             "}": " -rcb- "}
+_CLITIC = re.compile(r"(?<=\w)(n't|'(?:s|re|ve|ll|d|m))(?!\w)")
+_TOKEN = re.compile(r"-[lr][rsc]b-|n't|'(?:s|re|ve|ll|d|m)(?!\w)|\d+(?:[.,]\d+)+"
+                    r"|\w+(?:[-/]\w+)*|\.\.\.|--|\S")
+
+
+def coco_tokenize(caption: str) -> str:
+  """The tokens pycocoevalcap scores a caption by, without Java, joined by spaces.
+
+  What `PTBTokenizer().tokenize` (Stanford PTBTokenizer -preserveLines -lowerCase, then the
+  punctuation tokens removed) gives on caption text: Unicode lower-casing (non-ASCII letters
+  kept: "café", "straße"), punctuation split off words and dropped, clitics split ("robot's" ->
+  "robot 's", "isn't" -> "is n't"), hyphenated words and numbers with separators kept whole
+  ("t-shirt", "3.5", "1,000", "tv_stand"), brackets as -lrb- / -rrb- (lower-cased, so they stay, as in
+  pycocoevalcap), other symbols as tokens ("x&y" -> "x & y", "50%" -> "50 %"). Equal to the
+  Java tokenizer on the tests' corpus (every reference caption the grammar writes and hand
+  cases); it differs on abbreviations ("mr." keeps its period there), ?/! inside a word and
+  "@name", which captions don't have.
+
+  One tokenisation for the training job's validation CIDEr-D, the SCST corpus and the
+  grounding evaluation's CIDEr-D, so they agree with `jaxplore evaluate captioner`'s scores.
+  """
+  text = caption.lower().replace("\n", " ")
+  for k, v in _BRACKETS.items():
+    text = text.replace(k, v)
+  text = _CLITIC.sub(r" \1", text)
+  # A double quote becomes `` or '' in PTB, both of them dropped.
+  return " ".join(t for t in _TOKEN.findall(text) if t not in PTB_PUNCTUATIONS and t != '"')
 
 
 def _ngrams(words: Tokens, n: int) -> Counter:

@@ -73,10 +73,26 @@ class TextConfig:
 
 @dataclasses.dataclass(frozen=True)
 class CLIPConfig:
+  """CLIP sizes and its temperature.
+
+  object_classes, room_classes: sizes of the supervised head on the grid tokens
+    (`CLIP.object_logits`, trained by `supervised_loss` from the views' ground truth); 0, 0
+    builds none.
+  logit_scale_max: the cap on exp(logit_scale) in the forward pass, or None for none. CLIP
+    (Radford et al. 2021, Sec. 2.5) clips the learned temperature at 100 to keep training
+    stable, so our from-scratch runs keep 100; Hugging Face's `CLIPModel` applies no cap, so
+    `config_from_hf` sets None and a loaded checkpoint's logits match transformers' whatever
+    its logit_scale (OpenAI's released weights sit exactly at log 100).
+  """
   vision: VisionConfig = VisionConfig()
   text: TextConfig = TextConfig()
   projection_dim: int = 512
   logit_scale_init: float = 2.6592  # log(1/0.07), CLIP's initial temperature
+  logit_scale_max: float | None = 100.0
+  # Outputs of the optional ground-truth head on the grid tokens (`CLIP.object_logits`):
+  # object categories then room types; 0 builds no head (HF checkpoints, plain CLIP).
+  object_classes: int = 0
+  room_classes: int = 0
 
 
 def tiny_config(kind: Literal["vit", "resnet"] = "vit", vocab_size: int = 64,
@@ -350,6 +366,10 @@ class CLIP(nnx.Module):
       # The attention pool's c_proj is the projection (CLIP's ResNet has no separate one).
       self.vision_model = ModifiedResNet(v, cfg.projection_dim, rngs)
     self.logit_scale = nnx.Param(jnp.asarray(cfg.logit_scale_init, jnp.float32))
+    n_head = cfg.object_classes + cfg.room_classes
+    if n_head:
+      grid_dim = v.hidden_size if v.kind == "vit" else v.width * 32
+      self.object_head = nnx.Linear(grid_dim, n_head, rngs=rngs)
 
   def encode_image(self, images: jax.Array, return_grid: bool = False, train: bool = False):
     """images float32 [B, H, W, 3] → embedding [B, P], or `ImageFeatures` if return_grid.
@@ -365,6 +385,21 @@ class CLIP(nnx.Module):
       grid = fmap.reshape(fmap.shape[0], -1, fmap.shape[-1])
     return ImageFeatures(emb, grid, fmap) if return_grid else emb
 
+  def object_logits(self, grid: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """The supervised head on grid tokens [B, N, Dg] -> (object logits [B, object_classes],
+    room logits [B, room_classes]), float32.
+
+    Objects pool by max over the tokens (multiple-instance learning: a category is present
+    when some token sees it, so each token must say what it shows); rooms by the mean (the
+    room is the whole view's). The head is linear, so what it reads the captioner's
+    cross-attention can read too.
+    """
+    if not hasattr(self, "object_head"):
+      raise ValueError("this CLIP has no object head (config object_classes = 0)")
+    h = self.object_head(grid).astype(jnp.float32)           # [B, N, C]
+    k = self.cfg.object_classes
+    return h[..., :k].max(axis=1), h[..., k:].mean(axis=1)
+
   def encode_text(self, ids: jax.Array) -> jax.Array:
     """ids int32 [B, L] → projected text embedding [B, P] (not normalised)."""
     pooled, _ = self.text_model(ids)
@@ -374,9 +409,17 @@ class CLIP(nnx.Module):
     """→ (L2-normalised image emb [B, P], text emb [B, P], logit scale exp(s), scalar)."""
     img = _normalize(self.encode_image(images, train=train))
     txt = _normalize(self.encode_text(ids))
+    return img, txt, self.temperature()
+
+  def temperature(self) -> jax.Array:
+    """exp(logit_scale), capped at cfg.logit_scale_max (scalar float32)."""
     # CLIP caps the learned temperature at 100 to keep training stable; capping in the
     # forward pass (rather than clamping the parameter after each step) keeps this pure.
-    return img, txt, jnp.exp(jnp.minimum(self.logit_scale[...], np.log(100.0)))
+    # HF applies no cap (config_from_hf: logit_scale_max None).
+    s = self.logit_scale[...]
+    if self.cfg.logit_scale_max is not None:
+      s = jnp.minimum(s, np.log(self.cfg.logit_scale_max))
+    return jnp.exp(s)
 
 
 def _normalize(x):
@@ -431,9 +474,36 @@ def clip_train_state(model: CLIP, tx: optax.GradientTransformation):
   return graphdef, params, rest, tx.init(params)
 
 
-@functools.partial(jax.jit, static_argnums=(0, 1), donate_argnums=(2, 3, 4))
-def clip_train_step(graphdef, tx, params, rest, opt_state, images, ids):
-  """One contrastive step.
+def supervised_loss(object_logits: jax.Array, room_logits: jax.Array, objects: jax.Array,
+                    rooms: jax.Array) -> tuple[jax.Array, jax.Array]:
+  """Losses of the ground-truth head: what is in view and which room it is.
+
+  Args:
+    object_logits: float [B, K]; objects: float [B, K] multi-hot visible categories.
+    room_logits: float [B, R]; rooms: int [B] room type, -1 = unknown (masked out).
+
+  Returns:
+    (mean sigmoid cross-entropy over the B·K object labels, mean softmax cross-entropy over
+     the views with a known room, 0 when none), scalars float32.
+  """
+  obj = optax.sigmoid_binary_cross_entropy(object_logits, objects).mean()
+  known = rooms >= 0
+  if room_logits.shape[-1] == 0:
+    return obj, jnp.float32(0.0)
+  ce = optax.softmax_cross_entropy_with_integer_labels(room_logits, jnp.maximum(rooms, 0))
+  room = jnp.sum(jnp.where(known, ce, 0.0)) / jnp.maximum(known.sum(), 1)
+  return obj, room
+
+
+@functools.partial(jax.jit, static_argnums=(0, 1), static_argnames=("supervision",),
+                   donate_argnums=(2, 3, 4))
+def clip_train_step(graphdef, tx, params, rest, opt_state, images, ids, objects=None,
+                    rooms=None, *, supervision: float = 0.0):
+  """One contrastive step, plus the ground-truth head's losses when `supervision` > 0.
+
+  loss = InfoNCE + supervision · (objects BCE + room CE) (`supervised_loss`); the head reads
+  the grid tokens, so the captioner's features learn what is in view, not only what the
+  captions of the batch tell apart.
 
   Args:
     graphdef: of the CLIP (static).
@@ -441,20 +511,34 @@ def clip_train_step(graphdef, tx, params, rest, opt_state, images, ids):
     params, rest: nnx.Param state and the rest (BatchNorm statistics).
     opt_state: tx state.
     images: float32 [B, H, W, 3]; ids: int32 [B, L] paired captions.
+    objects: float32 [B, K] multi-hot visible categories; rooms: int32 [B] (-1 unknown);
+      needed when supervision > 0 (and the CLIP has a head).
+    supervision: weight of the head's losses (static; 0 = plain CLIP).
 
   Returns:
-    (params, rest, opt_state, metrics {"loss": scalar}).
+    (params, rest, opt_state, metrics {"loss", "contrastive", "objects", "rooms"}).
   """
   def loss_fn(p):
     # copy=True: fresh Variables owned by this trace, so BatchNorm may update its statistics.
     model = nnx.merge(graphdef, p, rest, copy=True)
-    img, txt, scale = model(images, ids, train=True)
-    return contrastive_loss(img, txt, scale), nnx.state(model, nnx.Not(nnx.Param))
+    if supervision:
+      f = model.encode_image(images, return_grid=True, train=True)
+      img = _normalize(f.embedding)
+      txt = _normalize(model.encode_text(ids))
+      con = contrastive_loss(img, txt, model.temperature())
+      lo, lr = supervised_loss(*model.object_logits(f.grid), objects, rooms)
+      loss = con + supervision * (lo + lr)
+      parts = {"contrastive": con, "objects": lo, "rooms": lr}
+    else:
+      img, txt, scale = model(images, ids, train=True)
+      loss = contrastive_loss(img, txt, scale)
+      parts = {"contrastive": loss, "objects": jnp.float32(0.0), "rooms": jnp.float32(0.0)}
+    return loss, (parts, nnx.state(model, nnx.Not(nnx.Param)))
 
-  (loss, new_rest), grads = jax.value_and_grad(loss_fn, has_aux=True)(params)
+  (loss, (parts, new_rest)), grads = jax.value_and_grad(loss_fn, has_aux=True)(params)
   updates, opt_state = tx.update(grads, opt_state, params)
   params = optax.apply_updates(params, updates)
-  return params, new_rest, opt_state, {"loss": loss}
+  return params, new_rest, opt_state, {"loss": loss, **parts}
 
 
 def retrieval_recall(img: np.ndarray, txt: np.ndarray, ks=(1, 5),
@@ -509,29 +593,93 @@ def config_from_hf(hf: dict) -> CLIPConfig:
                       layer_norm_eps=t.get("layer_norm_eps", 1e-5), eos_token_id=eos,
                       pooling="argmax" if eos == 2 else "eos"),
       projection_dim=hf["projection_dim"],
-      logit_scale_init=hf.get("logit_scale_init_value", 2.6592))
+      logit_scale_init=hf.get("logit_scale_init_value", 2.6592), logit_scale_max=None)
+
+
+# config.json keys that set each kind of tensor's shape, for the error messages.
+_LAYER_KEYS = {"vision_model.encoder.layers": "vision_config.num_hidden_layers",
+               "text_model.encoder.layers": "text_config.num_hidden_layers"}
+
+
+def _shape_keys(key: str) -> str:
+  """The config.json keys that decide the shape of HF tensor `key`."""
+  tower = "vision_config" if key.startswith("vision_model") else "text_config"
+  if key.startswith(("visual_projection", "text_projection")):
+    side = "vision_config" if key.startswith("visual") else "text_config"
+    return f"projection_dim, {side}.hidden_size"
+  if "patch_embedding" in key:
+    return "vision_config.hidden_size, vision_config.patch_size"
+  if "position_embedding" in key:
+    return ("vision_config.image_size, vision_config.patch_size, vision_config.hidden_size"
+            if tower == "vision_config" else
+            "text_config.max_position_embeddings, text_config.hidden_size")
+  if "token_embedding" in key:
+    return "text_config.vocab_size, text_config.hidden_size"
+  if ".mlp." in key:
+    return f"{tower}.intermediate_size, {tower}.hidden_size"
+  return f"{tower}.hidden_size"
+
+
+def _hf_name(path: str) -> str:
+  """Our parameter path ('a/b/0/kernel') as its HF tensor name ('a.b.0.weight')."""
+  *head, leaf = path.split("/")
+  leaf = {"kernel": "weight", "embedding": "weight", "scale": "weight"}.get(leaf, leaf)
+  return ".".join(head + [leaf])
 
 
 def _assign(model: nnx.Module, key: str, w: np.ndarray) -> int:
-  """Writes one HF tensor into the matching NNX variable; returns its size."""
+  """Writes one HF tensor into the matching NNX variable; returns its size.
+
+  Raises:
+    ValueError: naming the tensor, and the config.json key when a size is at fault: a
+      tensor our CLIP has no place for, a layer beyond the config's layer count, a shape
+      that differs.
+  """
   *path, leaf = key.split(".")
   obj = model
-  for p in path:
-    obj = obj[int(p)] if p.isdigit() else getattr(obj, p)
+  for i, p in enumerate(path):
+    here = ".".join(path[:i])
+    if p.isdigit():
+      layers = ".".join(path[:i])
+      n = len(obj) if isinstance(obj, (nnx.List, list, tuple)) else None
+      if n is None:
+        raise ValueError(f"HF tensor {key!r} has no place in our CLIP: {here} is not a list "
+                         "of layers")
+      if int(p) >= n:
+        cfg_key = _LAYER_KEYS.get(layers, "num_hidden_layers")
+        raise ValueError(f"HF tensor {key!r} is in layer {p}, but config.json's {cfg_key} is "
+                         f"{n} (layers 0..{n - 1}): the weights have more layers than the "
+                         f"config; fix {cfg_key} in config.json")
+      obj = obj[int(p)]
+    else:
+      if not hasattr(obj, p):
+        raise ValueError(f"HF tensor {key!r} has no place in our CLIP: "
+                         f"{here or 'the model'} has no {p!r} (an unsupported CLIP variant?)")
+      obj = getattr(obj, p)
   if isinstance(getattr(obj, leaf, None), nnx.Param) and leaf not in ("weight", "bias"):
     var, val = getattr(obj, leaf), w                       # class_embedding, logit_scale
-  elif isinstance(obj, nnx.Linear):
+  elif isinstance(obj, nnx.Linear) and leaf in ("weight", "bias"):
     var, val = (obj.kernel, w.T) if leaf == "weight" else (obj.bias, w)
-  elif isinstance(obj, nnx.Conv):
+  elif isinstance(obj, nnx.Conv) and leaf == "weight":
     var, val = obj.kernel, w.transpose(2, 3, 1, 0)          # OIHW → HWIO
-  elif isinstance(obj, nnx.Embed):
+  elif isinstance(obj, nnx.Embed) and leaf == "weight":
     var, val = obj.embedding, w
-  elif isinstance(obj, nnx.LayerNorm):
+  elif isinstance(obj, nnx.LayerNorm) and leaf in ("weight", "bias"):
     var, val = (obj.scale, w) if leaf == "weight" else (obj.bias, w)
   else:
-    raise KeyError(f"no NNX variable for HF tensor {key!r}")
+    raise ValueError(f"HF tensor {key!r} has no place in our CLIP: "
+                     f"{'.'.join(path) or 'the model'} has no parameter {leaf!r}")
+  if var is None:
+    raise ValueError(f"HF tensor {key!r} has no place in our CLIP: {'.'.join(path)} is built "
+                     "without it (e.g. a bias)")
   if tuple(var[...].shape) != tuple(val.shape):
-    raise ValueError(f"{key}: HF shape {val.shape} != ours {var[...].shape}")
+    ours = tuple(var[...].shape)
+    if isinstance(obj, nnx.Conv):
+      ours = (ours[3], ours[2], ours[0], ours[1])           # HWIO → OIHW, HF's layout
+    elif isinstance(obj, nnx.Linear) and leaf == "weight":
+      ours = ours[::-1]
+    raise ValueError(f"HF tensor {key!r} has shape {tuple(w.shape)} but config.json builds "
+                     f"{ours}: its {_shape_keys(key)} do not match the weights")
   var[...] = jnp.asarray(val, jnp.float32)
   return val.size
 
@@ -543,10 +691,13 @@ def load_hf_clip(local_dir: str) -> tuple[CLIP, CLIPConfig]:
     local_dir: folder written by `CLIPModel.save_pretrained` (no hub access).
 
   Returns:
-    (model, config), float32 parameters.
+    (model, config), float32 parameters; logit_scale_max None (HF does not cap).
 
   Raises:
-    ValueError: unknown tensors, shape mismatches, or parameters the checkpoint lacks.
+    FileNotFoundError: no config.json or .safetensors file.
+    ValueError: a tensor without a place in our CLIP, more layers than config.json says, a
+      shape mismatch, or parameters the checkpoint lacks; each names the tensors and the
+      config.json key that sizes them.
   """
   from safetensors.numpy import load_file
 
@@ -559,12 +710,34 @@ def load_hf_clip(local_dir: str) -> tuple[CLIP, CLIPConfig]:
   for name in files:
     tensors.update(load_file(os.path.join(local_dir, name)))
   model = make_clip(cfg)
-  n_loaded = 0
+  ours = {_hf_name(p) for p in _flat_param_paths(model)}
+  loaded = set()
   for key, w in tensors.items():
     if key.endswith("position_ids"):
       continue                                     # a non-persistent buffer in old exports
-    n_loaded += _assign(model, key, np.asarray(w, np.float32))
-  n_ours = sum(x.size for x in jax.tree.leaves(nnx.state(model, nnx.Param)))
-  if n_loaded != n_ours:
-    raise ValueError(f"checkpoint filled {n_loaded} of our {n_ours} parameters")
+    _assign(model, key, np.asarray(w, np.float32))
+    loaded.add(key)
+  missing = sorted(ours - loaded)
+  if missing:
+    layer = [m for m in missing if any(m.startswith(k + ".") for k in _LAYER_KEYS)]
+    hint = ""
+    if layer:
+      stem = next(k for k in _LAYER_KEYS if layer[0].startswith(k + "."))
+      hint = (f"; config.json's {_LAYER_KEYS[stem]} asks for more layers than the weights "
+              "hold")
+    raise ValueError(f"{local_dir}: {len(missing)} of our parameters are not in the "
+                     f"checkpoint: {', '.join(missing[:8])}"
+                     f"{', ...' if len(missing) > 8 else ''}{hint}")
   return model, cfg
+
+
+def _flat_param_paths(model: nnx.Module) -> list[str]:
+  """'a/b/0/kernel' paths of the model's nnx.Params."""
+  leaves = jax.tree_util.tree_flatten_with_path(nnx.state(model, nnx.Param))[0]
+  out = []
+  for path, _ in leaves:
+    names = [str(getattr(k, "key", getattr(k, "name", getattr(k, "idx", k)))) for k in path]
+    if names and names[-1] == "value":
+      names = names[:-1]
+    out.append("/".join(names))
+  return out

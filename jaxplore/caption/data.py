@@ -44,17 +44,61 @@ class CaptionDataset:
     return dict(zip(self.image_ids, self.captions))
 
 
+class CaptionFolderError(FileNotFoundError, ValueError):
+  """A caption folder without (a readable) captions.json, or one whose images are missing.
+
+  A ValueError too, so the CLI reports it as one line naming the path and the fix.
+  """
+
+  def __init__(self, message: str):
+    super().__init__(2, message)   # ENOENT
+
+  def __str__(self) -> str:
+    return self.strerror
+
+
+_FOLDER_FIX = ("pass a COCO-format caption folder (images/ + captions.json), or make one with "
+               "`jaxplore data views --split SPLIT --count N --out DIR`")
+
+
+def read_captions_json(root: str) -> dict:
+  """``root/captions.json`` as a dict with "images" and "annotations" lists.
+
+  Raises:
+    CaptionFolderError: no such file, not JSON, or without those lists (naming the fix).
+  """
+  path = os.path.join(root, "captions.json")
+  if not os.path.isfile(path):
+    what = "no such folder" if not os.path.isdir(root) else "no captions.json in it"
+    raise CaptionFolderError(f"{root}: {what}. Fix: {_FOLDER_FIX}")
+  try:
+    with open(path) as f:
+      meta = json.load(f)
+  except (json.JSONDecodeError, UnicodeDecodeError) as err:
+    raise CaptionFolderError(f"{path} is not JSON ({err}): it is damaged. Fix: delete the "
+                             f"folder and generate it again, or {_FOLDER_FIX}") from None
+  if not (isinstance(meta, dict) and isinstance(meta.get("images"), list)
+          and isinstance(meta.get("annotations"), list)):
+    raise CaptionFolderError(f"{path} has no 'images' and 'annotations' lists: not a "
+                             f"COCO-format caption file. Fix: {_FOLDER_FIX}")
+  return meta
+
+
 def load_caption_folder(root: str) -> CaptionDataset:
   """Reads ``root/captions.json``; images without any caption are dropped.
 
   Raises:
-    FileNotFoundError: if captions.json or a referenced image is missing.
+    CaptionFolderError (a FileNotFoundError and a ValueError): captions.json is missing or
+      unreadable, or a referenced image is missing; one line naming the path and the fix.
   """
-  with open(os.path.join(root, "captions.json")) as f:
-    meta = json.load(f)
+  meta = read_captions_json(root)
   caps: dict[int, list[str]] = {}
-  for ann in meta["annotations"]:
-    caps.setdefault(int(ann["image_id"]), []).append(str(ann["caption"]))
+  try:
+    for ann in meta["annotations"]:
+      caps.setdefault(int(ann["image_id"]), []).append(str(ann["caption"]))
+  except (KeyError, TypeError, ValueError) as err:
+    raise CaptionFolderError(f"{root}/captions.json has an annotation without an image_id "
+                             f"and a caption ({err!r}). Fix: {_FOLDER_FIX}") from None
   ids, paths, refs = [], [], []
   for im in meta["images"]:
     iid = int(im["id"])
@@ -65,7 +109,8 @@ def load_caption_folder(root: str) -> CaptionDataset:
       name = name[len("images/"):]
     path = os.path.join(root, "images", name)
     if not os.path.exists(path):
-      raise FileNotFoundError(f"{path} is listed in captions.json but missing")
+      raise CaptionFolderError(f"{path} is listed in {root}/captions.json but missing. Fix: "
+                               "restore the images/ folder, or generate the folder again")
     ids.append(iid)
     paths.append(os.path.abspath(path))
     refs.append(caps[iid])

@@ -19,8 +19,11 @@ SPECIALS = (PAD, BOS, EOS, UNK)
 PAD_ID, BOS_ID, EOS_ID, UNK_ID = 0, 1, 2, 3
 
 
-class TokenizerError(RuntimeError):
-  """A tokenizer folder is missing or holds a tokenizer that is not ours."""
+class TokenizerError(RuntimeError, ValueError):
+  """A tokenizer folder is missing, unreadable or holds a tokenizer that is not ours.
+
+  A ValueError too, so the CLI reports it as one line (naming the folder and the fix).
+  """
 
 
 def _offline() -> None:
@@ -96,16 +99,26 @@ def load_tokenizer(path: str):
   """Loads a tokenizer saved by `save_tokenizer` from a local folder, offline.
 
   Raises:
-    TokenizerError: if the folder is missing or the tokenizer fails `check_tokenizer`.
+    TokenizerError: the folder has no tokenizer.json, it cannot be read, or the tokenizer
+      fails `check_tokenizer` (one line naming the folder and the fix).
   """
   _offline()
   from transformers import PreTrainedTokenizerFast
 
+  fix = ("restore the tokenizer/ folder the training run wrote (it is saved next to the "
+         "checkpoints), or train one with train_tokenizer and save_tokenizer")
   if not os.path.isfile(os.path.join(path, "tokenizer.json")):
-    raise TokenizerError(f"no tokenizer.json in {path!r}; train one with train_tokenizer "
-                         "and save_tokenizer first")
-  tok = PreTrainedTokenizerFast.from_pretrained(path, local_files_only=True)
-  check_tokenizer(tok)
+    raise TokenizerError(f"no tokenizer.json in {path!r}. Fix: {fix}")
+  try:
+    tok = PreTrainedTokenizerFast.from_pretrained(path, local_files_only=True)
+  except Exception as err:  # noqa: BLE001 - tokenizers raises bare Exceptions on bad JSON
+    reason = " ".join(str(err).split())[:160] or type(err).__name__
+    raise TokenizerError(f"cannot read the tokenizer in {path!r} ({reason}); it is damaged. "
+                         f"Fix: {fix}") from None
+  try:
+    check_tokenizer(tok)
+  except TokenizerError as err:
+    raise TokenizerError(f"{path}: {err}") from None
   return tok
 
 

@@ -71,6 +71,8 @@ class SCSTConfig:
 
   baseline: "greedy" (Rennie et al. 2017: the greedy caption's reward) or "mean" (the mean
     reward of the image's *other* samples, Luo 2020 "A Better Variant of SCST").
+  recall_weight, hallucination_weight: the grounding term of the reward
+    (`grounded_reward_fn`); 0, 0 is the paper's CIDEr-D reward.
   """
   lr: float = 5e-6
   num_samples: int = 5
@@ -78,6 +80,8 @@ class SCSTConfig:
   max_len: int = 20
   temperature: float = 1.0
   grad_clip: float = 1.0
+  recall_weight: float = 0.0
+  hallucination_weight: float = 0.0
 
 
 def make_xe_optimizer(cfg: XEConfig, d_model: int) -> optax.GradientTransformation:
@@ -270,6 +274,48 @@ def cider_reward_fn(references: dict) -> Callable:
 
   def reward(keys, rows):
     return scorer.batch_scores(list(keys), strip_tokens(rows))
+  return reward
+
+
+def grounded_reward_fn(cider_reward: Callable, tokenizer, truths: dict,
+                       recall_weight: float = 0.0, hallucination_weight: float = 0.0
+                       ) -> Callable:
+  """CIDEr-D plus a grounding term from each view's ground truth (the SCST reward).
+
+  r(w) = CIDEr-D(w) + recall_weight · |relevant ∩ named| / max(1, |relevant|)
+         − hallucination_weight · |named − visible|,
+
+  named = the catalog categories the decoded caption names (`describe.mentioned`, the
+  describer's synonym table). A term that is the same for every sample of an image (a view
+  with no relevant object) cancels in the self-critical advantage.
+
+  Args:
+    cider_reward: reward(keys, rows) -> float64 [M] CIDEr-D (`cider_reward_fn`).
+    tokenizer: ours (decodes the sampled ids).
+    truths: {key: (visible categories, relevant categories)} (frozensets of names).
+    recall_weight, hallucination_weight: >= 0; both 0 is plain CIDEr-D.
+
+  Returns:
+    reward(keys [M], token rows int [M, T]) -> float64 [M].
+  """
+  from jaxplore.caption import describe
+
+  if recall_weight < 0 or hallucination_weight < 0:
+    raise ValueError(f"recall_weight={recall_weight} and hallucination_weight="
+                     f"{hallucination_weight} must be >= 0")
+  if not (recall_weight or hallucination_weight):
+    return cider_reward
+
+  def reward(keys, rows):
+    r = np.asarray(cider_reward(keys, rows), np.float64)
+    texts = tok_lib.decode_ids(tokenizer, np.asarray(rows))
+    g = np.zeros(len(texts))
+    for i, (k, text) in enumerate(zip(keys, texts)):
+      visible, relevant = truths[k]
+      named = describe.mentioned(text)[0]
+      g[i] = (recall_weight * len(relevant & named) / max(1, len(relevant))
+              - hallucination_weight * len(named - visible))
+    return r + g
   return reward
 
 

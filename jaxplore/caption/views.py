@@ -21,8 +21,15 @@ view: a bed seen from above is its white linen, not its wooden frame).
 
 Determinism: view k's poses and captions draw only from
 `np.random.default_rng([FAMILY, SPLIT, seed, k])`, and chunk c shows apartment
-`(c + 101 * seed) % num_scenes(family, split)`, so a folder is a function of
-(family, split, seed, count, size, settings), and its first n views do not depend on count.
+`(c + scene_offset(seed, n)) % n` of the n = num_scenes(family, split), so a folder is a
+function of (family, split, seed, count, size, settings), and its first n views do not depend
+on count. Seed s starts at floor(n · frac(s · 0.618...)) (a golden-ratio sequence): seed 0 at
+apartment 0, and seeds within three of each other start >= 14 % of the split apart (seeds 0,
+1, 2 of a 100-apartment split at 0, 61, 23), so small sets of nearby seeds show different
+apartments on any split size (a fixed stride of 101 wraps to 1 on a 100-apartment split).
+
+`generate_many` makes several folders (splits, families) with one pool of worker processes,
+so each worker compiles its renders once for all of them.
 """
 from __future__ import annotations
 
@@ -42,7 +49,17 @@ from jaxplore.sim.render import render
 
 _FAMILY = {"small": 0, "large": 1}
 _SPLIT = {"train": 0, "val": 1, "test": 2}
-_SCENE_STRIDE = 101  # apartments a seed step shifts by, so seeds visit different apartments
+_GOLDEN = (5 ** 0.5 - 1) / 2  # seeds' start apartments: the golden-ratio (Weyl) sequence
+
+
+def scene_offset(seed: int, num_scenes: int) -> int:
+  """First apartment of dataset seed `seed` on a split of `num_scenes` apartments.
+
+  floor(num_scenes · frac(seed · (√5 − 1)/2)): 0 for seed 0; the offsets of any seeds
+  s < s' <= s + 3 lie >= 0.146 · num_scenes apart (cyclically), so their first chunks show
+  different apartments (module docstring).
+  """
+  return int(num_scenes * ((seed * _GOLDEN) % 1.0)) % num_scenes
 
 
 @dataclasses.dataclass(frozen=True)
@@ -408,7 +425,7 @@ def generate_views(split: types.Split, count: int, out: str, family: types.Famil
   if shard is not None:
     chunks = chunks[shard[0]::shard[1]]
   for chunk in chunks:
-    index = (chunk + _SCENE_STRIDE * seed) % num_scenes
+    index = (chunk + scene_offset(seed, num_scenes)) % num_scenes
     scene = generate.generate_scene(family, split, index)
     coded = jax.device_put(slot_coded(scene))
     lut_instance = np.concatenate([[0], scene.box_instance, scene.cyl_instance]).astype(np.int64)
@@ -505,12 +522,118 @@ def _run_workers(split, count, out, family, size, seed, config, workers, progres
   return merge_shards(out, workers)
 
 
+@dataclasses.dataclass(frozen=True)
+class FolderSpec:
+  """One folder of `generate_many`: the arguments of `generate_views`."""
+  split: str
+  count: int
+  out: str
+  family: str = "small"
+  size: int = 224
+  seed: int = 0
+  config: ViewsConfig | None = None
+
+
+def generate_many(specs: list[FolderSpec], workers: int = 1, progress: bool = False
+                  ) -> list[str]:
+  """Writes several described-views folders; returns their paths.
+
+  With workers > 1 one pool of spawned processes serves every folder (each folder's chunks
+  split into `workers` shards, all shards queued at once): a worker compiles its renders
+  once per family and image size, not once per folder. Each folder is identical to
+  `generate_views` of its spec with one process.
+  """
+  if workers < 1:
+    raise ValueError(f"--workers={workers} must be >= 1")
+  if workers == 1:
+    return [generate_views(f.split, f.count, f.out, family=f.family, size=f.size,
+                           seed=f.seed, config=f.config, progress=progress) for f in specs]
+  import concurrent.futures
+  import multiprocessing
+  jobs = [(spec, dict(split=spec.split, count=spec.count, out=spec.out, family=spec.family,
+                      size=spec.size, seed=spec.seed, config=spec.config, progress=False,
+                      shard=(i, workers)))
+          for spec in specs for i in range(workers)]
+  bar = None
+  if progress:
+    from tqdm import tqdm
+    bar = tqdm(total=len(jobs), desc="view shards", unit="shard")
+  with concurrent.futures.ProcessPoolExecutor(
+      workers, mp_context=multiprocessing.get_context("spawn"),
+      initializer=_worker_env) as pool:
+    futures = [(spec, job, pool.submit(_generate_shard, job)) for spec, job in jobs]
+    for spec, job, future in futures:
+      try:
+        future.result()
+      except Exception as err:  # noqa: BLE001 - name the shard, keep the cause
+        raise RuntimeError(f"view worker {job['shard'][0]} of {workers} for {spec.out} "
+                           f"failed: {err}; rerun with workers=1 to see the traceback") from err
+      if bar is not None:
+        bar.update(1)
+  if bar is not None:
+    bar.close()
+  return [merge_shards(spec.out, workers) for spec in specs]
+
+
+FAMILIES = tuple(_FAMILY)   # the apartment families; "both" in a data config means all
+
+
+def family_parts(folder: str, count: int) -> list[tuple[str, str, int]]:
+  """(family, sub-folder, views) of a family="both" folder: `count` split evenly (the first
+  families get the remainder), each family in `<folder>/parts/<family>`."""
+  n = len(FAMILIES)
+  return [(f, os.path.join(folder, "parts", f), count // n + (i < count % n))
+          for i, f in enumerate(FAMILIES)]
+
+
+def combine_folders(out: str, parts: list[str]) -> str:
+  """Writes `out` as the union of described-views folders (e.g. one per family).
+
+  Images are hard-linked (copied where links fail) as `out/images/<k>-<name>`, image ids
+  renumbered 0.. in part order, annotation ids too; `info` lists the parts' infos. Each
+  image keeps its `scene`, `pose`, `room` and `objects`, so grounding and region boxes
+  work on the union as on its parts.
+  """
+  import shutil
+  os.makedirs(os.path.join(out, "images"), exist_ok=True)
+  images, annotations, infos = [], [], []
+  for k, part in enumerate(parts):
+    meta = data.read_captions_json(part)
+    infos.append(meta.get("info"))
+    new_id = {}
+    for im in meta["images"]:
+      name = im["file_name"][len("images/"):] if im["file_name"].startswith(
+          "images/") else im["file_name"]
+      dst_name = f"{k}-{name}"
+      src, dst = os.path.join(part, "images", name), os.path.join(out, "images", dst_name)
+      if os.path.lexists(dst):
+        os.remove(dst)
+      try:
+        os.link(src, dst)
+      except OSError:
+        shutil.copyfile(src, dst)
+      new_id[im["id"]] = len(images)
+      images.append(dict(im, id=len(images), file_name=dst_name))
+    for a in meta["annotations"]:
+      annotations.append(dict(a, id=len(annotations), image_id=new_id[a["image_id"]]))
+  with open(os.path.join(out, "captions.json"), "w") as f:
+    json.dump(dict(info=dict(generator="jaxplore.caption.views.combine_folders", parts=infos),
+                   images=images, annotations=annotations), f, indent=1)
+  return out
+
+
 def ensure_views(folder: str, split: str, count: int, family: str, size: int,
-                 seed: int) -> data.CaptionDataset:
+                 seed: int, views_per_scene: int | None = None) -> data.CaptionDataset:
   """The described-views folder `folder`, generated first if it has no captions.json.
 
-  Generation is deterministic in (split, count, family, size, seed), so a training job, an
-  evaluation and a fresh machine get the same folder.
+  Generation is deterministic in (split, count, family, size, seed, views_per_scene), so a
+  training job, an evaluation and a fresh machine get the same folder. family="both" makes
+  one folder per family (`family_parts`, count split evenly) and their union in `folder`
+  (`combine_folders`).
+
+  Args:
+    family: 'small', 'large' or 'both'.
+    views_per_scene: views per apartment (None: `ViewsConfig`'s 8).
 
   Raises:
     checkpoint.StorageError: the folder cannot be written (one line naming it and the fix).
@@ -518,13 +641,24 @@ def ensure_views(folder: str, split: str, count: int, family: str, size: int,
   """
   from jaxplore import checkpoint
 
+  if family not in FAMILIES + ("both",):
+    raise ValueError(f"data.family={family!r}: choose one of {list(FAMILIES) + ['both']}")
   if not os.path.isfile(os.path.join(folder, "captions.json")):
     checkpoint.check_writable(folder)
-    print(f"generating {count} {family}/{split} views ({size}x{size}, seed {seed}) "
-          f"in {folder}", flush=True)
+    config = (None if views_per_scene is None else
+              ViewsConfig(size=size, views_per_scene=views_per_scene))
+    specs = ([(family, folder, count)] if family != "both" else
+             [p for p in family_parts(folder, count) if p[2] > 0])
     try:
-      generate_views(split, count, folder, family=family, size=size, seed=seed,
-                     progress=True)
+      for fam, out, n in specs:
+        if os.path.isfile(os.path.join(out, "captions.json")):
+          continue
+        print(f"generating {n} {fam}/{split} views ({size}x{size}, seed {seed}) in {out}",
+              flush=True)
+        generate_views(split, n, out, family=fam, size=size, seed=seed, progress=True,
+                       config=config)
+      if family == "both":
+        combine_folders(folder, [out for _, out, _ in specs])
     except OSError as err:
       raise checkpoint.storage_error(err, folder) from None
   ds = data.load_caption_folder(folder)

@@ -21,13 +21,27 @@ them: the JSON holds every row and the CLIP-S, the COCO metric values are null a
 reads such a JSON and fills in the COCO metrics with the same scorer code as a direct
 evaluation, so both give the same numbers.
 
-Writes `<out>` (default `<checkpoint>/eval-<split>-beam<k>.json`, `...-nococo.json` with
-coco=False): the metrics, the run's step, a "coco" field ({"computed": bool, ...}) and
-every (image id, caption, references, CIDEr-D, CLIP-S) row. Host code, not jittable.
+Grounding (`eval.grounding`, Java-free, so also with --no-coco): each caption's mentioned
+objects against the view's ground truth in captions.json: object precision, recall of the
+relevant (>= 10 % of the image) objects, room accuracy, CHAIRi, CHAIRs; the same for the
+*blind* baseline (each view scored with the caption of a random view of another apartment)
+and for the first reference caption; CIDEr-D of the captions and of the blind baseline with
+the COCO scorer's tokenisation (`caption.cider.coco_tokenize`, df from the split's
+references); and the CLIP-S margin: CLIP-S of each caption with its own view minus with the
+blind pairing's view (another apartment's), which is clearly positive only when the captions
+(and our CLIP) are about what is in view.
 
-Errors: `CheckpointMismatchError` for a checkpoint that does not fit its model or a CLIP whose
-features don't fit the captioner; `JavaNotFoundError` (from caption_metrics) without Java;
-`ValueError` for a `--rescore` file that is not such a JSON.
+Writes `<out>` (default `<checkpoint>/eval-<split>-beam<k>.json`, `...-nococo.json` with
+coco=False): the metrics, the "grounding" block, the run's step, a "coco" field ({"computed":
+bool, ...}) and every (image id, caption, references, CIDEr-D, CLIP-S, mentioned,
+hallucinated, missed) row. Host code, not jittable.
+
+Errors: `caption.load.WeightsError` for a missing or damaged checkpoint, sidecar or
+tokenizer, `caption.data.CaptionFolderError` for a data folder without captions.json (both
+ValueErrors, one line naming the path and the fix); `CheckpointMismatchError` for a
+checkpoint that does not fit its model or a CLIP whose features don't fit the captioner;
+`JavaNotFoundError` (from caption_metrics) without Java; `ValueError` for a `--rescore` file
+that is not such a JSON.
 """
 from __future__ import annotations
 
@@ -46,7 +60,7 @@ ROW_KEYS = ("image_id", "caption", "references", "CIDEr-D", "CLIP-S")
 
 def evaluate(checkpoint: str, split: str = "test", beam: int = 3, out: str | None = None,
              data_dir: str | None = None, max_images: int = 0, chunk: int = 32,
-             meteor: bool = True, coco: bool = True) -> dict:
+             meteor: bool = True, coco: bool = True, matcher: str = "auto") -> dict:
   """Decodes `split` with the captioner of `checkpoint` and scores it.
 
   Args:
@@ -58,18 +72,19 @@ def evaluate(checkpoint: str, split: str = "test", beam: int = 3, out: str | Non
     max_images: evaluate only the first views (0 = all).
     chunk: images per decode call.
     meteor: False skips METEOR (its JVM is the slow part of the scorer).
-    coco: False computes CLIP-S only (no Java needed); the COCO metrics are null until
-      `rescore(out)`.
+    coco: False computes CLIP-S and grounding only (no Java needed); the COCO metrics are
+      null until `rescore(out)`.
+    matcher: how mentioned objects are found (`grounding.mentions`: auto, spacy, synonyms).
 
   Returns:
-    {"metrics": {name: float | None}, "SPICE_reason", "coco", "step", "split", "beam",
-     "images", "data", "out"}; metric values are fractions (x100 for the paper's tables),
-     CLIP-S in [0, 2.5].
+    {"metrics": {name: float | None}, "grounding", "SPICE_reason", "coco", "step", "split",
+     "beam", "images", "data", "out"}; metric values are fractions (x100 for the paper's
+     tables), CLIP-S in [0, 2.5].
   """
   from jaxplore.caption import data as data_lib
   from jaxplore.caption import infer
   from jaxplore.caption import tokenizer as tok_lib
-  from jaxplore.caption.load import load_captioner, load_clip
+  from jaxplore.caption.load import WeightsError, clip_workdir_of, load_captioner, load_clip
   from jaxplore.caption.views import ensure_views
   from jaxplore.eval import caption_metrics
 
@@ -81,19 +96,24 @@ def evaluate(checkpoint: str, split: str = "test", beam: int = 3, out: str | Non
     caption_metrics.require_java()  # fail before minutes of decoding, not after
   cap = load_captioner(checkpoint)
   side = cap.sidecar
-  clip = load_clip(side["clip_workdir"])
-  d = side["config"]["data"]
+  clip_dir = clip_workdir_of(checkpoint, side)
+  clip = load_clip(clip_dir)
   if data_dir is None:
+    d = (side.get("config") or {}).get("data")
+    if not isinstance(d, dict) or not {"val_dir", "val_count", "family", "size",
+                                       "seed"} <= set(d):
+      raise WeightsError(f"{checkpoint}: its sidecar holds no data config to find the "
+                         f"{split} views. Fix: pass --data DIR (a described-views folder)")
     folder = d.get(f"{split}_dir") or os.path.join(os.path.dirname(d["val_dir"]), split)
     ds = ensure_views(folder, split, d.get(f"{split}_count", d["val_count"]),
-                      d["family"], d["size"], d["seed"])
+                      d["family"], d["size"], d["seed"], d.get("views_per_scene"))
   else:
     ds = data_lib.load_caption_folder(data_dir)
   if max_images:
     ds = data_lib.CaptionDataset(ds.root, ds.image_ids[:max_images],
                                  ds.image_paths[:max_images], ds.captions[:max_images])
   feats = infer.dataset_features(clip, ds, side["features"], side["max_objects"], chunk)
-  infer.check_feature_dim(feats, cap.config, side["clip_workdir"])
+  infer.check_feature_dim(feats, cap.config, clip_dir)
   cands = infer.caption_split(cap.graphdef, cap.params, feats, cap.tokenizer,
                               cap.config.max_len, chunk, beam=beam)
 
@@ -104,20 +124,73 @@ def evaluate(checkpoint: str, split: str = "test", beam: int = 3, out: str | Non
   img = infer.batched(enc_img, (clip.state,), images, chunk)
   txt = infer.batched(enc_txt, (clip.state,), ids, chunk)
   clip_s = caption_metrics.clip_s_from_embeddings(img, txt)
+  ref_ids = tok_lib.encode_captions(clip.tokenizer, [r[0] for r in ds.captions],
+                                    clip.text_len)
+  ref_txt = infer.batched(enc_txt, (clip.state,), ref_ids, chunk)
 
   suffix = "" if coco else NOCOCO_SUFFIX
   out = os.path.abspath(out or os.path.join(checkpoint, f"eval-{split}-beam{beam}{suffix}.json"))
   metrics = {k: None for k in METRICS}
   metrics["CLIP-S"] = float(np.mean(clip_s))
-  doc = {"metrics": metrics, "SPICE_reason": caption_metrics.SPICE_UNAVAILABLE,
-         "coco": _not_computed(out), "step": cap.step, "split": split, "beam": beam,
-         "images": len(ds), "data": os.path.abspath(ds.root), "out": out,
-         "captions": [{"image_id": i, "caption": c, "references": list(r), "CIDEr-D": None,
-                       "CLIP-S": float(cs)}
-                      for i, c, r, cs in zip(ds.image_ids, cands, ds.captions, clip_s)]}
+  rows = [{"image_id": i, "caption": c, "references": list(r), "CIDEr-D": None,
+           "CLIP-S": float(cs)}
+          for i, c, r, cs in zip(ds.image_ids, cands, ds.captions, clip_s)]
+  block = split_grounding(ds, cands, img, txt, ref_txt, matcher)
+  for row, extra in zip(rows, block.pop("rows")):
+    row.update(extra)
+  doc = {"metrics": metrics, "grounding": block,
+         "SPICE_reason": caption_metrics.SPICE_UNAVAILABLE, "coco": _not_computed(out),
+         "step": cap.step, "split": split, "beam": beam, "images": len(ds),
+         "data": os.path.abspath(ds.root), "out": out, "captions": rows}
   if coco:
     doc = score_document(doc, meteor)
   return _write(doc, out)
+
+
+def split_grounding(ds, captions: list[str], image_emb: np.ndarray, text_emb: np.ndarray,
+                    ref_emb: np.ndarray, matcher: str = "auto", seed: int = 0) -> dict:
+  """The "grounding" block of an evaluation (module docstring), with per-row details.
+
+  Args:
+    ds: the split (`caption.data.CaptionDataset`; its captions.json holds the truth).
+    captions: the model's N captions.
+    image_emb, text_emb, ref_emb: float [N, P] CLIP embeddings of the views, the captions
+      and each view's first reference caption (any scale).
+    seed: of the blind pairing.
+
+  Returns:
+    {"computed": True, "matcher", "captions", "blind", "references": grounding metrics,
+     "CIDEr-D", "blind CIDEr-D", "CLIP-S", "CLIP-S other view", "CLIP-S margin",
+     "CLIP-S references", "rows": N dicts (truth, mentioned, hallucinated, missed)}, or
+    {"computed": False, "reason"} for a folder without per-view objects.
+  """
+  from jaxplore.caption import cider
+  from jaxplore.caption import data as data_lib
+  from jaxplore.eval import caption_metrics, grounding
+
+  meta = {int(im["id"]): im for im in data_lib.read_captions_json(ds.root)["images"]}
+  if not all("objects" in meta[i] for i in ds.image_ids):
+    reason = (f"{ds.root}/captions.json has no per-view 'objects': grounding needs a "
+              "described-views folder (`jaxplore data views`)")
+    return {"computed": False, "reason": reason, "rows": [{} for _ in ds.image_ids]}
+  truths = [grounding.truth_of(meta[i]) for i in ds.image_ids]
+  block = grounding.split_grounding(captions, ds.captions, truths, matcher, seed)
+  pair = np.asarray(block.pop("blind_pairing"))
+  gts = {k: [cider.coco_tokenize(r) for r in refs] for k, refs in enumerate(ds.captions)}
+  cands = [cider.coco_tokenize(c) for c in captions]
+  own, _ = cider.corpus_cider_d(gts, {k: c for k, c in enumerate(cands)})
+  blind, _ = cider.corpus_cider_d(gts, {k: cands[j] for k, j in enumerate(pair)})
+  image_emb, text_emb = np.asarray(image_emb), np.asarray(text_emb)
+  clip_s = caption_metrics.clip_s_from_embeddings(image_emb, text_emb)
+  # The same caption with another apartment's view: what CLIP-S gives without grounding.
+  other = caption_metrics.clip_s_from_embeddings(image_emb[pair], text_emb)
+  clip_s_refs = caption_metrics.clip_s_from_embeddings(image_emb, ref_emb)
+  details = grounding.scored_rows(captions, truths, block["matcher"])
+  rows = [dict(truth.to_json(), **d) for truth, d in zip(truths, details)]
+  return {"computed": True, **block, "CIDEr-D": own, "blind CIDEr-D": blind,
+          "CLIP-S": float(np.mean(clip_s)), "CLIP-S other view": float(np.mean(other)),
+          "CLIP-S margin": float(np.mean(np.asarray(clip_s) - other)),
+          "CLIP-S references": float(np.mean(clip_s_refs)), "rows": rows}
 
 
 def _not_computed(path: str) -> dict:
@@ -245,6 +318,7 @@ def format_table(result: dict) -> str:
     else:
       lines.append(f"{k:<10} {v if k == 'CLIP-S' else 100 * v:>8.2f}")
   lines.append(f"SPICE n/a: {g('SPICE_reason', '')}")
+  lines += format_grounding(g("grounding"))
   coco = g("coco") or {}
   if coco.get("computed") is False:
     lines.append(f"COCO metrics n/a: {coco['reason']}; {coco['how']}")
@@ -252,6 +326,30 @@ def format_table(result: dict) -> str:
     lines.append(f"rescored from: {coco['rescored_from']}")
   lines.append(f"written: {result['out']}")
   return "\n".join(lines)
+
+
+def _pct(v) -> str:
+  return "n/a" if v is None else f"{100 * v:.1f}"
+
+
+def format_grounding(block: dict | None) -> list[str]:
+  """Text lines of an evaluation's "grounding" block (percentages; CLIP-S as is)."""
+  if not block:
+    return []
+  if not block.get("computed"):
+    return [f"grounding n/a: {block.get('reason', '')}"]
+  from jaxplore.eval.grounding import METRICS as G
+  lines = [f"grounding ({block['matcher']} matcher)  " + " ".join(f"{k:>13}" for k in G)]
+  for name in ("captions", "blind", "references"):
+    m = block[name]
+    lines.append(f"  {name:<10}" + " " * 14 + " ".join(f"{_pct(m[k]):>13}" for k in G)
+                 + f"   ({m['mentions_per_caption'] or 0:.2f} objects named per caption)")
+  lines.append(f"CIDEr-D (COCO tokens): {100 * block['CIDEr-D']:.1f}, blind "
+               f"{100 * block['blind CIDEr-D']:.1f}")
+  lines.append(f"CLIP-S own view {block['CLIP-S']:.3f}, another apartment's view "
+               f"{block['CLIP-S other view']:.3f}, margin {block['CLIP-S margin']:+.3f}; "
+               f"first reference {block['CLIP-S references']:.3f}")
+  return lines
 
 
 @dataclasses.dataclass(frozen=True)

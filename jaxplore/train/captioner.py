@@ -18,6 +18,9 @@ Pipeline:
   4. SCST (`caption.train.scst_step`, Adam at `scst.lr`, CIDEr-D reward over token ids with
      df from the train references, baseline greedy|mean) for `scst.steps` steps (0 skips
      it). The reward is host n-gram counting, so this phase is one host call per step.
+     `scst.recall_weight` / `scst.hallucination_weight` add a grounding term from each
+     train view's ground truth (`caption.train.grounded_reward_fn`: + recall of the relevant
+     objects, − one per named object that is not in view).
   The step counter runs through both phases (SCST step s is global step xe.steps + s); the
   host loop is `train.loop.run`, which validates and checkpoints at the end of XE too.
 
@@ -26,13 +29,16 @@ than that would never leave warm-up, so the warm-up is min(xe.warmup_steps,
 xe.warmup_fraction · xe.steps).
 
 Validation (every `eval_every`): greedy captions of the val views scored with CIDEr-D on the
-host (`caption.cider`, lower-cased alphanumeric words, df from the val references, as
-pycocoevalcap's Cider does; no Java needed) and the val XE loss. `jaxplore evaluate
-captioner` gives the COCO numbers (PTB tokenisation, all metrics).
+host (`caption.cider`, with the COCO scorer's tokenisation `cider.coco_tokenize` and df from
+the val references, as pycocoevalcap's Cider does; no Java needed), their grounding
+(`eval.grounding`: val/precision, val/recall, val/chair_s, val/room_accuracy, with the
+describer's synonym matcher) and the val XE loss. `jaxplore evaluate captioner` gives the COCO
+numbers (PTB tokenisation, all metrics).
 
 Checkpoints: {params, opt_state, step} in `workdir/checkpoints/<step>`; the sidecar names
-the phase ('xe' | 'scst': the optimiser state differs) and holds the CaptionerConfig, so
-`caption.load.load_captioner(workdir)` rebuilds the model alone. Resume is automatic; keys
+the phase ('xe' | 'scst': the optimiser state differs), holds the CaptionerConfig and the
+CLIP's workdir relative to this one (`clip_workdir`, e.g. "../clip-tiny"), so
+`caption.load.load_captioner(workdir)` rebuilds the model alone from any working directory. Resume is automatic; keys
 derive from (seed, step). A non-finite loss stops training with FloatingPointError keeping
 the last good checkpoint.
 """
@@ -40,7 +46,6 @@ from __future__ import annotations
 
 import dataclasses
 import os
-import re
 import shutil
 import time
 
@@ -51,10 +56,11 @@ import numpy as np
 from flax import nnx
 
 from jaxplore import checkpoint as ckpt_lib
+from jaxplore import parallel
 from jaxplore.caption import captioner as cap_lib
 from jaxplore.caption import data as data_lib
 from jaxplore.caption import train as ctrain
-from jaxplore.caption.cider import CiderD
+from jaxplore.caption.cider import CiderD, coco_tokenize
 from jaxplore.caption.infer import Features, caption_split, dataset_features
 from jaxplore.caption.load import CAPTIONER_KIND, abstract_captioner, load_clip
 from jaxplore.caption.views import ensure_views
@@ -96,8 +102,11 @@ def xe_settings(config) -> ctrain.XEConfig:
 
 def scst_settings(config, max_len: int) -> ctrain.SCSTConfig:
   s = config.scst
+  # Configs from before the grounding reward have no weights: the plain CIDEr-D reward.
   return ctrain.SCSTConfig(lr=s.lr, num_samples=s.num_samples, baseline=s.baseline,
-                           max_len=max_len, temperature=s.temperature)
+                           max_len=max_len, temperature=s.temperature,
+                           recall_weight=float(s.get("recall_weight", 0.0)),
+                           hallucination_weight=float(s.get("hallucination_weight", 0.0)))
 
 
 def _validate(config):
@@ -121,11 +130,14 @@ def _validate(config):
 # Jitted pieces and validation.
 
 
-def make_xe_update(graphdef, tx, batch_size: int, steps: int, label_smoothing: float):
+def make_xe_update(graphdef, tx, batch_size: int, steps: int, label_smoothing: float,
+                   mesh=None):
   """update(state, Features, owner [M], tokens [M, L+1], key) -> (state, metrics [steps]).
 
   Jitted, state {'params', 'opt_state', 'step'} donated; each step draws `batch_size`
   reference captions uniformly (so an image is seen in proportion to its references).
+  mesh: a 'data' mesh (`jaxplore.parallel`): each step's batch is sharded over its devices,
+  everything else replicated (XLA averages the gradients).
   """
   def update(state, feats: Features, owner, tokens, key):
     def body(st, _):
@@ -135,6 +147,7 @@ def make_xe_update(graphdef, tx, batch_size: int, steps: int, label_smoothing: f
       pick = lambda x: None if x is None else x[img]
       batch = ctrain.CaptionBatch(feats.features[img], tokens[idx], pick(feats.mask),
                                   pick(feats.boxes))
+      batch = parallel.constrain(batch, mesh)
       p, o, m = ctrain.xe_train_step(graphdef, tx, st["params"], st["opt_state"], batch,
                                      label_smoothing=label_smoothing)
       return dict(params=p, opt_state=o, step=st["step"] + 1), m
@@ -144,12 +157,24 @@ def make_xe_update(graphdef, tx, batch_size: int, steps: int, label_smoothing: f
                                             for x in jax.tree.leaves(state["params"])]))
     return state, m
 
-  return jax.jit(update, donate_argnums=0)
+  if mesh is None:
+    return jax.jit(update, donate_argnums=0)
+  rep = parallel.replicated(mesh)
+  return jax.jit(update, donate_argnums=0, in_shardings=rep, out_shardings=rep)
 
 
 def words(s: str) -> str:
-  """Lower-cased alphanumeric words joined by spaces (a Java-free PTB stand-in)."""
-  return " ".join(re.findall(r"[a-z0-9]+", s.lower()))
+  """The COCO scorer's tokens of a caption joined by spaces (`cider.coco_tokenize`)."""
+  return coco_tokenize(s)
+
+
+def _truths(ds: data_lib.CaptionDataset) -> list | None:
+  """Each view's `grounding.ViewTruth`, or None for a folder without per-view objects."""
+  from jaxplore.eval import grounding
+  meta = {int(im["id"]): im for im in data_lib.read_captions_json(ds.root)["images"]}
+  if not all("objects" in meta[i] for i in ds.image_ids):
+    return None
+  return [grounding.truth_of(meta[i]) for i in ds.image_ids]
 
 
 @jax.jit
@@ -174,15 +199,17 @@ def train(config: ml_collections.ConfigDict, workdir: str, progress: bool = True
   d = config.data
   clip = load_clip(config.clip_workdir)
   tok_dir = os.path.join(workdir, "tokenizer")
-  if not os.path.isfile(os.path.join(tok_dir, "tokenizer.json")):
+  if parallel.is_primary() and not os.path.isfile(os.path.join(tok_dir, "tokenizer.json")):
     try:
       shutil.copytree(os.path.join(config.clip_workdir, clip.sidecar["tokenizer"]), tok_dir,
                       dirs_exist_ok=True)
     except OSError as err:
       raise ckpt_lib.storage_error(err, tok_dir) from None
   tokenizer = clip.tokenizer
-  train_ds = ensure_views(d.train_dir, "train", d.train_count, d.family, d.size, d.seed)
-  val_ds = ensure_views(d.val_dir, "val", d.val_count, d.family, d.size, d.seed)
+  vps = d.get("views_per_scene")
+  train_ds, val_ds = parallel.primary_first(lambda: (   # one process writes shared folders
+      ensure_views(d.train_dir, "train", d.train_count, d.family, d.size, d.seed, vps),
+      ensure_views(d.val_dir, "val", d.val_count, d.family, d.size, d.seed, vps)), "views")
   if config.val.max_images:
     val_ds = data_lib.CaptionDataset(val_ds.root, *(x[:config.val.max_images] for x in (
         val_ds.image_ids, val_ds.image_paths, val_ds.captions)))
@@ -219,13 +246,17 @@ def train(config: ml_collections.ConfigDict, workdir: str, progress: bool = True
 
   owner, tokens = ctrain.tokenize_references(train_ds.captions, tokenizer, cfg.max_len)
   owner, tokens = jnp.asarray(owner), jnp.asarray(tokens)
+  # XE batches are sharded over every device; the data they are drawn from is replicated.
+  mesh = parallel.make_mesh()
+  parallel.check_batch(config.batch_size, mesh, "batch_size")
+  feats, owner, tokens = parallel.replicate((feats, owner, tokens), mesh)
   _, val_tokens = ctrain.tokenize_references(val_ds.captions, tokenizer, cfg.max_len)
   val_owner = np.repeat(np.arange(len(val_ds)), [len(c) for c in val_ds.captions])
   val_scorer = CiderD({i: [words(c) for c in caps] for i, caps in enumerate(val_ds.captions)})
   k_loop = jax.random.key(config.seed)
   k_scst = jax.random.fold_in(k_loop, 1)
   xe_update = make_xe_update(graphdef, xe_tx, config.batch_size, config.log_every,
-                             xe_cfg.label_smoothing)
+                             xe_cfg.label_smoothing, mesh)
   scst_reward = []   # built on the first SCST step (host n-gram tables of the references)
 
   def train_call(state, step):
@@ -237,7 +268,17 @@ def train(config: ml_collections.ConfigDict, workdir: str, progress: bool = True
       state = dict(state, opt_state=scst_tx.init(state["params"]))
     if not scst_reward:
       refs = ctrain.reference_ids(list(range(len(train_ds))), train_ds.captions, tokenizer)
-      scst_reward.append(ctrain.cider_reward_fn(refs))
+      reward = ctrain.cider_reward_fn(refs)
+      if scst_cfg.recall_weight or scst_cfg.hallucination_weight:
+        truths = _truths(train_ds)
+        if truths is None:
+          raise ValueError(f"scst.recall_weight / hallucination_weight need the train views' "
+                           f"ground truth, and {train_ds.root}/captions.json has no "
+                           "'objects': use a `jaxplore data views` folder")
+        reward = ctrain.grounded_reward_fn(
+            reward, tokenizer, {i: (t.visible, t.relevant) for i, t in enumerate(truths)},
+            scst_cfg.recall_weight, scst_cfg.hallucination_weight)
+      scst_reward.append(reward)
     k = jax.random.fold_in(k_scst, step)
     idx = np.asarray(jax.random.choice(jax.random.fold_in(k, 1), len(train_ds),
                                        (min(config.scst.batch_size, len(train_ds)),),
@@ -252,11 +293,20 @@ def train(config: ml_collections.ConfigDict, workdir: str, progress: bool = True
                      metrics={f"train/scst_{k_}": float(v) for k_, v in m.items()},
                      rate="train/scst_", show="train/scst_reward")
 
+  val_truths = _truths(val_ds)
+
   def val_metrics(state):
     params = state["params"]
     caps = caption_split(graphdef, params, val_feats, tokenizer, cfg.max_len,
                          config.val.chunk)
     cider = val_scorer.batch_scores(list(range(len(caps))), [words(c) for c in caps])
+    ground = {}
+    if val_truths is not None:
+      from jaxplore.eval import grounding
+      g = grounding.grounding_metrics(caps, val_truths, "synonyms")
+      ground = {f"val/{k}": float(g[m]) for k, m in (
+          ("precision", "precision"), ("recall", "recall"), ("chair_s", "CHAIRs"),
+          ("room_accuracy", "room_accuracy")) if g[m] is not None}
     n = min(len(val_tokens), config.val.chunk * 4)  # a fixed slice: comparable numbers
     pick = lambda x: None if x is None else x[val_owner[:n]]
     batch = ctrain.CaptionBatch(val_feats.features[val_owner[:n]],
@@ -264,12 +314,14 @@ def train(config: ml_collections.ConfigDict, workdir: str, progress: bool = True
                                 pick(val_feats.boxes))
     return {"val/cider_d": float(cider.mean()),
             "val/xe_loss": float(ctrain.xe_eval_loss(graphdef, params, batch)),
-            "val/example": caps[0]}
+            **ground, "val/example": caps[0]}
 
   def sidecar(state):
     return {"kind": CAPTIONER_KIND, "captioner": ckpt_lib.config_to_json(cfg),
             "phase": phase_of(state), "tokenizer": "tokenizer",
-            "clip_workdir": os.path.abspath(config.clip_workdir),
+            # Relative to this workdir: the pair moves together (caption.load).
+            "clip_workdir": os.path.relpath(os.path.abspath(config.clip_workdir),
+                                            os.path.abspath(workdir)),
             "features": config.features, "max_objects": config.region.max_objects,
             "xe": ckpt_lib.config_to_json(xe_cfg), "scst": ckpt_lib.config_to_json(scst_cfg)}
 
@@ -281,11 +333,16 @@ def train(config: ml_collections.ConfigDict, workdir: str, progress: bool = True
       models=lambda c: {"captioner": ckpt_lib.config_to_json(
           model_config(c, vocab, feature_dim))},
       evaluate=val_metrics, like=like, stops=(xe_steps,),
+      shardings=lambda s: parallel.replicated(mesh),
       max_seconds=float(config.get("max_seconds", 0.0)), max_to_keep=config.max_to_keep,
       tensorboard=config.tensorboard, progress=progress,
       advice="lower xe.lr_scale (or scst.lr)",
-      eval_message=lambda step, v: f"step {step}: val CIDEr-D {v['val/cider_d']:.3f}, "
-                                   f"'{v['val/example']}'"))
+      eval_message=lambda step, v: (
+          f"step {step}: val CIDEr-D {v['val/cider_d']:.3f}"
+          + (f", precision {v['val/precision']:.2f}" if "val/precision" in v else "")
+          + (f", recall {v['val/recall']:.2f}" if "val/recall" in v else "")
+          + (f", CHAIRs {v['val/chair_s']:.2f}" if "val/chair_s" in v else "")
+          + f", '{v['val/example']}'")))
   # SCST runs from step xe.steps on, so a run past it ended in SCST.
   phase = "scst" if summary["step"] > xe_steps else "xe"
   return {**summary, "phase": phase, "feature_seconds": round(t_feat, 2)}

@@ -38,3 +38,14 @@ def tokenizer(caption_folder):
 
   ds = data.load_caption_folder(caption_folder)
   return tok_lib.train_tokenizer([c for caps in ds.captions for c in caps], vocab_size=300)
+
+
+@pytest.fixture(scope="session")
+def views_folder(tmp_path_factory):
+  """A tiny described-views folder (6 views of 2 small train apartments, 64x64; the
+  settings of test_views.py, so the renders compile once per session)."""
+  from jaxplore.caption import views
+
+  cfg = views.ViewsConfig(size=64, views_per_scene=3, candidates=3, screen_size=16)
+  return views.generate_views("train", 6, str(tmp_path_factory.mktemp("views")),
+                              family="small", size=64, seed=0, config=cfg)

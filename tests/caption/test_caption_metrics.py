@@ -104,3 +104,27 @@ def test_missing_java_is_a_clear_error(monkeypatch, tmp_path):
     cm.require_java()
   with pytest.raises(cm.JavaNotFoundError):
     cm.ptb_tokenize({1: ["a cat"]})
+
+
+def test_coco_tokenize_equals_the_java_ptb_tokenizer():
+  # One tokenisation for validation CIDEr-D and the COCO scorer: the Java PTBTokenizer's
+  # output (non-ASCII letters kept, punctuation split off and dropped, clitics split).
+  from jaxplore.caption import describe
+  cases = ["A red sofa, a lamp and two chairs.", "the robot's view of a café",
+           "Naïve façade: über-cool T-shirt!", "there isn't a bed; it's a sofa (grey)",
+           "a 3.5 m wide room, 1,000 books", 'a "quoted" word -- dash - single',
+           "rooms...end", "x&y co-op e-mail 50% a/b", "the kids' room", "a  double  space",
+           "ÉCOLE ß straße", "we're here, they've gone; i'm ok, she'll go, he'd stay",
+           "a [big] {thing}", "tv_stand", "a bed . a chair , ok", "a sofa: blue; a chair?"]
+  facts = describe.ViewFacts("living room", (
+      describe.ObjectFact("couch", 2, "grey", "large", 0.3),
+      describe.ObjectFact("coffee table", 1, "brown", None, 0.1),
+      describe.ObjectFact("potted plant", 1, "green", "small", 0.02)),
+      {(0, 1): "next to", (2, 0): "left of"})
+  cases += describe.describe(facts, np.random.default_rng(1), num=20)
+  java = cm.ptb_tokenize({i: [c] for i, c in enumerate(cases)})
+  for i, c in enumerate(cases):
+    assert cider.coco_tokenize(c) == java[i][0], c
+  # The training job's validation uses it (it dropped non-ASCII letters before).
+  from jaxplore.train.captioner import words
+  assert words("Naïve façade: über-cool T-shirt!") == java[2][0]
