@@ -6,7 +6,13 @@ rollout (`nav.rollout`, uniformly random actions, no mapping), the render-only r
 jittered start poses. Peers (`--peers`), on the same apartments, actions and
 substeps: MuJoCo C physics through `mujoco.rollout` on all cores (open-loop wheel commands of
 the same magnitude: the same contact work per substep), and MuJoCo's OpenGL renderer
-(`mujoco.Renderer`) for the same 128x128 camera, RGB + depth + segmentation.
+(`mujoco.Renderer`) for the same 128x128 camera, RGB + depth + segmentation, with one GL
+context per process (`sim.mujoco_renderer`: threads share one context's driver and
+serialise). Each renderer row's `device` holds the GL_VENDOR | GL_RENDERER its processes
+read; a software rasteriser (llvmpipe, softpipe, swrast, OSMesa) is marked
+"software renderer" in `impl` and never used as the GPU peer. The full-step peer is
+1 / (1 / rollout + 1 / renderer) env-steps/s from the fastest hardware renderer row; the
+printed ratio is the largest JAX full-step row over it (none without a hardware renderer).
 """
 from __future__ import annotations
 
@@ -22,7 +28,7 @@ from jaxplore.bench import common
 from jaxplore.nav import rollout as nav_rollout
 from jaxplore.nav import scripted
 from jaxplore.scenes import generate
-from jaxplore.sim import mjcf, wrappers
+from jaxplore.sim import mjcf, mujoco_renderer, wrappers
 from jaxplore.sim.camera import CameraConfig
 from jaxplore.sim.env import EnvConfig, LocoBotEnv
 from jaxplore.sim.render import render
@@ -146,40 +152,42 @@ def measure_rollout_peer(family: str, batch: int, steps: int, config: EnvConfig,
               bytes_per_env=0, device=f"cpu x{threads}")
 
 
-def measure_renderer_peer(family: str, frames: int, config: EnvConfig, contexts: int):
-  """mujoco.Renderer (OpenGL; EGL on a headless GPU machine): RGB + depth + segmentation."""
-  import mujoco
-  from concurrent.futures import ThreadPoolExecutor
+SOFTWARE_MARK = "software renderer"
+
+
+def measure_renderer_peer(family: str, frames_per_context: int, config: EnvConfig,
+                          contexts: int, gl: str | None = None):
+  """mujoco.Renderer, one GL context per process (EGL on a headless GPU machine): RGB +
+  depth + segmentation of the same camera. The row's device is GL_VENDOR | GL_RENDERER;
+  a software rasteriser is marked SOFTWARE_MARK in impl (module docstring)."""
   _, base = _scenes(family, 1)
   scene = jax.tree.map(lambda x: x[0], base)
   cam = config.camera
   xml = mjcf.apartment_xml(scene, collision_geoms=False, robot=config.robot_kwargs(),
                            offscreen_size=(cam.width, cam.rows))
-  model = mujoco.MjModel.from_xml_string(xml)
+  r = mujoco_renderer.measure(xml, np.asarray(scene.start_pose[0]), cam.rows, cam.width,
+                              frames_per_context, contexts, gl=gl)
+  mark = f", {SOFTWARE_MARK}" if r["software"] else ""
+  return dict(impl=f"mujoco.Renderer x{contexts} processes ({r['gl']}{mark})", mode="render",
+              family=family, batch=contexts, steps=frames_per_context,
+              env_steps_per_s=r["frames_per_s"], compile_s=0.0, bytes_per_env=0,
+              device=f"{r['vendor']} | {r['renderer']}")
 
-  def work(n):
-    data = mujoco.MjData(model)
-    data.qpos[:] = scene.start_pose[0]
-    with mujoco.Renderer(model, cam.rows, cam.width) as r:
-      for i in range(n):
-        data.qpos[2] = 0.05 * i
-        mujoco.mj_kinematics(model, data)
-        r.disable_depth_rendering(); r.disable_segmentation_rendering()
-        r.update_scene(data, camera="rgbd"); r.render()
-        r.enable_depth_rendering(); r.update_scene(data, camera="rgbd"); r.render()
-        r.disable_depth_rendering(); r.enable_segmentation_rendering()
-        r.update_scene(data, camera="rgbd"); r.render()
-    return n
 
-  work(2)
-  t = time.perf_counter()
-  with ThreadPoolExecutor(contexts) as pool:
-    list(pool.map(work, [frames // contexts] * contexts))
-  run_s = time.perf_counter() - t
-  n = (frames // contexts) * contexts
-  return dict(impl=f"mujoco.Renderer x{contexts} contexts ({os.environ.get('MUJOCO_GL', 'default')})",
-              mode="render", family=family, batch=contexts, steps=n // contexts,
-              env_steps_per_s=n / run_s, compile_s=0.0, bytes_per_env=0, device="opengl")
+def full_step_peer(rows: list[dict]) -> dict | None:
+  """The MuJoCo C full-step peer row, 1 / (1/rollout + 1/renderer), from the rollout row and
+  the fastest renderer row that is not a software rasteriser; None without both."""
+  rollout = [r for r in rows if r["impl"].startswith("mujoco.rollout")]
+  gpu = [r for r in rows if r["impl"].startswith("mujoco.Renderer") and
+         SOFTWARE_MARK not in r["impl"]]
+  if not rollout or not gpu:
+    return None
+  phys, ren = rollout[0], max(gpu, key=lambda r: r["env_steps_per_s"])
+  rate = 1.0 / (1.0 / phys["env_steps_per_s"] + 1.0 / ren["env_steps_per_s"])
+  return dict(impl=f"MuJoCo C full step: {phys['impl']} + {ren['impl']}", mode="full",
+              family=phys["family"], batch=ren["batch"], steps=phys["steps"],
+              env_steps_per_s=rate, compile_s=0.0, bytes_per_env=0,
+              device=f"{phys['device']} + {ren['device']}")
 
 
 def main(a):
@@ -208,11 +216,24 @@ def main(a):
     print(rows[-1], flush=True)
     for contexts in (1, 4, 16):
       try:
-        rows.append(measure_renderer_peer(a.family, 48 * contexts, config, contexts))
+        rows.append(measure_renderer_peer(a.family, 48, config, contexts))
         print(rows[-1], flush=True)
       except Exception as err:  # no OpenGL here: say so, never invent a number
-        print(f"mujoco.Renderer peer unavailable with {contexts} contexts: {err}", flush=True)
+        print(f"mujoco.Renderer peer unavailable with {contexts} processes: {err}", flush=True)
         break
+    peer = full_step_peer(rows)
+    full = [r for r in rows if r["mode"] == "full" and r["impl"].startswith("jax")]
+    if peer is None:
+      print("full-step ratio: not reported (no hardware-GL renderer row; a software "
+            "rasteriser is not the GPU peer)", flush=True)
+    else:
+      rows.append(peer)
+      print(rows[-1], flush=True)
+      if full:
+        best = max(full, key=lambda r: r["env_steps_per_s"])
+        print(f"full-step ratio: JAX {best['env_steps_per_s']:,.0f} (B={best['batch']}) / "
+              f"MuJoCo C {peer['env_steps_per_s']:,.0f} = "
+              f"{best['env_steps_per_s'] / peer['env_steps_per_s']:,.1f}x", flush=True)
   command = "jaxplore bench env " + " ".join(
       f"--{k}={v}" for k, v in vars(a).items() if k in ("batch", "steps", "family", "peers", "box_budget"))
   return common.finish(rows, command, a.csv, a.json)

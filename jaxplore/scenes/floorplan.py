@@ -21,7 +21,7 @@ WALL_T = 0.1              # wall thickness, metres
 DOOR_W_DM = 9             # a normal doorway: 0.9 m
 DOOR_MARGIN_DM = 3        # doorway edge to the nearest wall junction, 0.3 m
 DOOR_CLEAR = 0.6          # furniture-free depth in front of and behind a doorway, metres
-DOOR_CLEAR_SIDE = 0.1     # ... and sideways beyond the opening, metres
+DOOR_CLEAR_SIDE = 0.5     # ... and sideways beyond the opening (furnish.WALK_GAP), metres
 MAX_BATHROOM_M2 = 14.0   # larger rooms are never typed bathroom
 MARGIN_M = 1.2            # OCC_OUTSIDE margin round the outer walls, metres (>= 1 m required)
 

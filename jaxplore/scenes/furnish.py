@@ -6,8 +6,15 @@ navigable for a 0.18 m-radius robot:
   * no two footprints overlap; objects stay inside their room's floor rectangle;
   * no footprint enters a doorway's clearance zone (0.6 m deep on both sides);
   * any gap between an object and a wall or another object is either flush (<= 3 cm: no free
-    cell fits in it) or walkable (>= WALK_GAP), except within a placement group (a table and
-    its chairs, a bed and its nightstands), so furniture makes few unreachable slivers.
+    cell fits in it) or walkable (>= WALK_GAP), so furniture makes few unreachable slivers;
+    within a placement group (a table and its chairs, a bed and its nightstands) a gap is
+    either narrow (<= NARROW_MAX) or walkable;
+  * objects keep WALK_GAP from a doorway's jambs (floorplan.DOOR_CLEAR_SIDE).
+Together these mean no two obstacles leave a gap in (NARROW_MAX, WALK_GAP): a slot the
+robot (0.36 m wide) could be pushed into with its bumper squeezed between two pieces. Driven
+into gaps of 0.26-0.34 m, the soft MJX contacts let it sink 2-8 cm into both sides and stay
+wedged there; gaps up to 0.26 m it never entered (measured: 1,000 drives into such gaps,
+issue 17), so NARROW_MAX keeps a 6 cm margin below that.
 """
 from __future__ import annotations
 
@@ -18,6 +25,7 @@ import numpy as np
 from jaxplore.scenes import catalog, floorplan, types
 
 WALK_GAP = 0.5     # smallest non-flush gap, metres (robot diameter 0.36 + grid margin)
+NARROW_MAX = 0.2   # largest sub-robot gap allowed within a placement group, metres
 FLUSH_GAP = 0.01   # gap left against walls and flush neighbours, metres
 FLUSH_MAX = 0.03   # largest gap still counted as flush, metres
 DECOR_AREA = 18.0  # m² of floor per extra pass of decor
@@ -87,6 +95,13 @@ def _sep(a: np.ndarray, b: np.ndarray) -> float:
   return float(max(b[0] - a[2], a[0] - b[2], b[1] - a[3], a[1] - b[3]))
 
 
+def _dist(a: np.ndarray, b: np.ndarray) -> float:
+  """Euclidean distance between two AABBs, metres (0 where they touch or overlap)."""
+  dx = max(b[0] - a[2], a[0] - b[2], 0.0)
+  dy = max(b[1] - a[3], a[1] - b[3], 0.0)
+  return float(np.hypot(dx, dy))
+
+
 def _gap_ok(g: float, walk: float = WALK_GAP) -> bool:
   return FLUSH_GAP - 1e-6 <= g <= FLUSH_MAX or g >= walk
 
@@ -114,7 +129,7 @@ class _Room:
     for o in self.objects:
       g = _sep(box, o.aabb)
       if o.group == group:
-        if g < FLUSH_GAP - 1e-6:
+        if g < FLUSH_GAP - 1e-6 or NARROW_MAX < _dist(box, o.aabb) < WALK_GAP:
           return False
       elif clear > 0 and g < clear:
         return False
@@ -259,9 +274,12 @@ def _children_poses(rng, parent: Placed, child_cat: int, n: int, sample_fn):
       x, y = _local_to_world(parent, rng.uniform(-0.15, 0.15), parent.d / 2 + 0.06 + s[1] / 2)
       out.append((x, y, parent.yaw + np.pi, s))
   elif cname == "chair":
-    per_side = max(1, int((parent.w + 0.1) // 0.62))
+    # Side by side at a fixed 0.6 m pitch (gaps of 0.1-0.18 m between 0.42-0.5 m chairs:
+    # narrow, see the module docstring), the row centred on the table's side.
+    pitch = 0.6
+    per_side = max(1, int((parent.w + 0.1) // pitch))
     slots = []
-    xs = (np.arange(per_side) + 0.5) * parent.w / per_side - parent.w / 2
+    xs = (np.arange(per_side) - (per_side - 1) / 2) * pitch
     for lx in xs:
       slots.append((lx, 1, np.pi))
       slots.append((lx, -1, 0.0))

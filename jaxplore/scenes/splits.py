@@ -7,9 +7,11 @@ different splits can ever share a random stream.
 """
 from __future__ import annotations
 
+import numpy as np
+
 from jaxplore.scenes import types
 
-GENERATOR_VERSION = 1  # bump when generation changes so old seeds are not silently reused
+GENERATOR_VERSION = 2  # bump when generation changes so old seeds are not silently reused
 
 SPLIT_SIZES: dict[str, dict[str, int]] = {
     "small": {"train": 1000, "val": 100, "test": 100},
@@ -26,8 +28,9 @@ def check_index(family: types.Family, split: types.Split, index: int) -> None:
   if split not in _SPLIT_CODE:
     raise ValueError(f"unknown split {split!r}; choose one of {list(_SPLIT_CODE)}")
   n = SPLIT_SIZES[family][split]
-  if not isinstance(index, (int,)) and not hasattr(index, "__index__"):
-    raise TypeError(f"scene index must be an int, got {type(index).__name__}")
+  # A bool is an int to Python (True == 1) but never a scene's name.
+  if isinstance(index, (bool, np.bool_)) or not hasattr(index, "__index__"):
+    raise TypeError(f"scene index must be an int, got {type(index).__name__} {index!r}")
   if not 0 <= int(index) < n:
     raise ValueError(f"scene index {index} out of range for {family}/{split}: "
                      f"valid indices are 0..{n - 1}")

@@ -15,6 +15,8 @@ import math
 
 import numpy as np
 
+from jaxplore.sim import checks
+
 
 @dataclasses.dataclass(frozen=True)
 class CameraConfig:
@@ -27,7 +29,9 @@ class CameraConfig:
     min_depth, max_depth: valid depth range, metres; readings outside are 0 ("no return").
     box_budget: 0 renders every box slot (exact); K > 0 culls per frame to the K nearest boxes
       that some pixel ray can hit (render._visible_boxes): exact while at most K qualify,
-      a 2-4x smaller per-pixel loop on apartments with hundreds of slots.
+      a 2-4x smaller per-pixel loop on apartments with hundreds of slots. K may not exceed
+      the scene's box slots (render refuses it, naming both).
+  Every number must be finite (NaN and inf are refused, naming the field).
   """
   height: float = 0.88
   width: int = 128
@@ -38,6 +42,8 @@ class CameraConfig:
   box_budget: int = 0
 
   def __post_init__(self):
+    # Before the range tests: NaN fails them with a misleading message, inf passes some.
+    checks.finite_numbers(self, "camera")
     if not 0.05 <= self.height <= 2.5:
       raise ValueError(f"camera.height={self.height} m must lie in [0.05, 2.5] (below the ceiling)")
     if self.width < 1 or self.rows < 1 or self.width > 2048 or self.rows > 2048:

@@ -3,11 +3,26 @@
 Brax/Playground style: `env.reset(key, scene) -> State`, `env.step(state, action) -> State`,
 pure and jittable, written for one robot and batched by `jax.vmap` (see wrappers.py).
 
-Actions (int32): 0 = forward 0.25 m, 1 = turn left 10 deg, 2 = turn right 10 deg. Each is
-executed as wheel commands over `substeps` MJX physics steps, so collisions, sliding along
-walls and getting stuck happen physically. Out-of-range rule: any other value is a no-op (the
-robot's wheels stay still for the step's duration; the step counts and `invalid_action` is
-set) — never an error inside jit, never silently remapped to a motion.
+Actions (integers): 0 = forward 0.25 m, 1 = turn left 10 deg, 2 = turn right 10 deg. Each
+is executed as wheel commands over `substeps` MJX physics steps, so collisions, sliding along
+walls and getting stuck happen physically. The action rule:
+  * only an integer-dtype scalar equal to 0, 1 or 2 moves the robot; every other value is a
+    no-op (the robot stays exactly where it is, the step counts, `invalid_action` is set,
+    `collided` is not; odometry still reads its sensor noise), compared in the action's own
+    dtype so an int64 2**33 is out of range rather than wrapped to 0;
+  * called outside jit with a concrete action (`env.step(state, 1.7)`), a non-integer dtype
+    (float, bool, complex) is refused with a TypeError: it is a caller's bug;
+  * inside jit/vmap a non-integer dtype cannot raise, so it is a flagged no-op by rule, whatever
+    its value (1.0 included) — never silently remapped to a motion. Under `jax.jit` with x64 off,
+    JAX itself narrows an int64 argument to int32 at the jit boundary before this rule sees it
+    (it warns); pass int32 actions to jitted steps.
+  * an action that is not a scalar raises ValueError (shapes are static, so in jit too).
+
+Collisions: `collided` means the commanded motion was blocked — the executed motion fell short
+of the commanded one by more than `EnvConfig.blocked_tolerance_m` along the commanded direction,
+or by more than `blocked_tolerance_deg` of the commanded turn — not that the robot is near
+something. No-ops never collide. In free space a forward action ends within 2 mm of its target
+and a turn within 0.05 deg, far inside the tolerances.
 """
 from __future__ import annotations
 
@@ -29,7 +44,7 @@ with contextlib.redirect_stdout(io.StringIO()):
 
 from jaxplore import geometry
 from jaxplore.scenes import types
-from jaxplore.sim import ground_truth, mjcf
+from jaxplore.sim import checks, ground_truth, mjcf
 from jaxplore.sim.camera import CameraConfig
 from jaxplore.sim.render import render
 
@@ -62,6 +77,7 @@ class NoiseConfig:
   sensor_yaw: float = 0.5
 
   def __post_init__(self):
+    checks.finite_numbers(self, "noise")
     for f in dataclasses.fields(self):
       if getattr(self, f.name) < 0:
         raise ValueError(f"noise.{f.name}={getattr(self, f.name)} must be >= 0")
@@ -69,7 +85,8 @@ class NoiseConfig:
 
 @dataclasses.dataclass(frozen=True)
 class EnvConfig:
-  """Robot, sensor and physics settings. Invalid values fail here, naming the setting."""
+  """Robot, sensor and physics settings. Invalid values fail here, naming the setting
+  (NaN and inf included)."""
   camera: CameraConfig = CameraConfig()
   noise: NoiseConfig = NoiseConfig()
   robot_radius: float = 0.18       # Kobuki base radius, m
@@ -87,9 +104,16 @@ class EnvConfig:
   turn_gain: float = 20.0          # velocity-servo gain (N m per rad/s)
   explore_stride: int = 2          # pixel stride of the ground-truth explored-area update
   relevant_fraction: float = 0.10  # the paper's "relevant object": >= 10 % of the image
+  blocked_tolerance_m: float = 0.02   # `collided` if a step falls this far short (8 % of a step)
+  blocked_tolerance_deg: float = 1.0  # ... or this far short of its commanded turn
 
   def __post_init__(self):
-    checks = {
+    if not isinstance(self.camera, CameraConfig):
+      raise TypeError(f"EnvConfig.camera must be a CameraConfig, got {type(self.camera).__name__}")
+    if not isinstance(self.noise, NoiseConfig):
+      raise TypeError(f"EnvConfig.noise must be a NoiseConfig, got {type(self.noise).__name__}")
+    checks.finite_numbers(self, "EnvConfig")
+    ranges = {
         "robot_radius": 0.05 <= self.robot_radius <= 0.5,
         "bumper_height": 0.0 < self.bumper_height < 2.0,
         "mass": self.mass > 0,
@@ -103,8 +127,12 @@ class EnvConfig:
         "solver_iterations": 1 <= self.solver_iterations <= 50,
         "explore_stride": 1 <= self.explore_stride <= 16,
         "relevant_fraction": 0.0 < self.relevant_fraction <= 1.0,
+        "drive_gain": self.drive_gain > 0,
+        "turn_gain": self.turn_gain > 0,
+        "blocked_tolerance_m": 0.0 < self.blocked_tolerance_m < self.forward_step,
+        "blocked_tolerance_deg": 0.0 < self.blocked_tolerance_deg < self.turn_step_deg,
     }
-    for name, ok in checks.items():
+    for name, ok in ranges.items():
       if not ok:
         raise ValueError(f"EnvConfig.{name}={getattr(self, name)!r} is out of range; see the "
                          "EnvConfig docstring for valid values")
@@ -144,9 +172,11 @@ class State:
       (bootstrap the value there; exploration has no terminal states).
     metrics: dict of [] float32 per-step scalars ('area_seen_m2').
     info: dict of wrapper bookkeeping ('episodes' [] int32 under `EpisodeLimit`).
-    step: [] int32 steps since reset. collided: [] bool this step hit something.
-    collisions: [] int32 count. path_length: [] float32 metres travelled.
-    invalid_action: [] bool the last action was out of range (executed as a no-op).
+    step: [] int32 steps since reset.
+    collided: [] bool the last action's motion was blocked (module docstring); never on a no-op.
+    collisions: [] int32 count of collided steps. path_length: [] float32 metres travelled.
+    invalid_action: [] bool the last action was not 0, 1 or 2 of an integer dtype (executed
+      as a no-op; module docstring).
     key: PRNG key for noise.
   """
   scene: types.Scene
@@ -169,19 +199,17 @@ class State:
   info: dict
 
 
-def _contacts(data: mjx.Data):
-  return data._impl.contact if hasattr(data, "_impl") and hasattr(data._impl, "contact") \
-      else data.contact
-
-
-EDGE_RADIUS = 0.02  # m; radius of the capsules that stand for obstacle edges
+# m; radius of the capsules that stand for obstacle edges. A rectangle's corner becomes a
+# quarter circle of this radius, so the bumper can reach r (sqrt 2 - 1) inside the exact corner:
+# 0.8 mm here (0.02 m gave 8.3 mm, most of the 1 cm penetration budget; issue 17).
+EDGE_RADIUS = 0.002
 
 
 def obstacle_edges(scene: types.Scene):
   """Every obstacle rectangle's 4 sides as capsule axes: (start [4NO, 2], end [4NO, 2], r [4NO]).
 
   A side is a capsule of radius r whose axis is inset by r from the rectangle's boundary, so
-  its surface is the side itself (corners rounded by r). MJX collides a sphere with a capsule
+  its surface is the side itself (corners rounded by r, see EDGE_RADIUS). MJX collides a sphere with a capsule
   analytically; its sphere-box path goes through a generic convex routine that we measured
   missing corner contacts (the bumper sank 6.5 cm into furniture corners), so edges it is.
   """
@@ -211,6 +239,36 @@ def nearest_edges(scene: types.Scene, xy: jax.Array, k: int):
   return start[index], end[index], radius[index]
 
 
+def action_row(action, where: str = "action") -> tuple[jax.Array, jax.Array]:
+  """The action rule (module docstring): (row [] int32, valid [] bool).
+
+  row indexes the motion table (0 forward, 1 left, 2 right, NUM_ACTIONS the no-op); valid is
+  False exactly when the action is a no-op. A concrete action (outside jit) is checked before
+  any conversion, so nothing is wrapped or rounded into a motion; a non-integer dtype there
+  raises TypeError. A traced action is compared in its own dtype; a non-integer one is a
+  no-op. A non-scalar raises ValueError in both cases.
+  """
+  if isinstance(action, jax.core.Tracer):
+    checks.shape(action, (), "action", where)
+    if not jnp.issubdtype(action.dtype, jnp.integer):
+      return jnp.int32(NUM_ACTIONS), jnp.bool_(False)
+    valid = (action >= 0) & (action < NUM_ACTIONS)
+    return jnp.where(valid, action, NUM_ACTIONS).astype(jnp.int32), valid
+  value = np.asarray(action) if not isinstance(action, int) else action
+  checks.shape(value, (), "action", where)
+  if isinstance(value, np.ndarray):
+    if not np.issubdtype(value.dtype, np.integer):
+      raise TypeError(
+          f"{where}: action must be an integer 0 (forward), 1 (turn left) or 2 (turn right), "
+          f"got {value.dtype} {value.item()!r}; pass an int (inside jit a non-integer action "
+          "is a flagged no-op by rule, see sim/env.py)")
+    value = int(value)
+  elif isinstance(value, bool):
+    raise TypeError(f"{where}: action must be an integer 0, 1 or 2, got the bool {value}")
+  valid = 0 <= value < NUM_ACTIONS
+  return jnp.int32(value if valid else NUM_ACTIONS), jnp.bool_(valid)
+
+
 class LocoBotEnv:
   """Exploration env over Scenes of one family (shapes fixed by the family's Capacity)."""
 
@@ -223,8 +281,6 @@ class LocoBotEnv:
     self.model = mjx.put_model(self.mj_model)
     self._slot_geoms = np.arange(config.num_contact_slots)
     self._z_slot = mjcf.OBSTACLE_HALF_HEIGHT
-    # A bumper within 1 cm of (or into) an obstacle counts as touching it.
-    self._touch = 0.01
 
   # -- physics ------------------------------------------------------------------------------
   def _model_with_obstacles(self, scene: types.Scene, xy: jax.Array) -> mjx.Model:
@@ -251,7 +307,7 @@ class LocoBotEnv:
                      geom_quat=m.geom_quat.at[:k].set(quat),
                      geom_rbound=m.geom_rbound.at[:k].set(rbound), geom_aabb=geom_aabb)
 
-  def _drive(self, model, data, start_pose, target_delta):
+  def _drive(self, model, data, start_pose, target_delta) -> mjx.Data:
     """Tracks `target_delta` (robot frame, from `start_pose`) with wheel servos over substeps.
 
     The commands are those of a differential-drive base: forward speed and yaw rate (the two
@@ -265,8 +321,7 @@ class LocoBotEnv:
     target = geometry.compose(start_pose, target_delta)
     speed_limit = jnp.array([1.5 * v_max, 1.5 * v_max, 1.5 * w_max])
 
-    def substep(i, carry):
-      data, contact = carry
+    def substep(i, data):
       pose = data.qpos[:3]
       remaining_time = (cfg.substeps - i) * dt
       to_go = geometry.relative(pose, target)
@@ -276,24 +331,19 @@ class LocoBotEnv:
       data = mjx.step(model, data)
       # A stiff contact resolving a deep overlap can fling the base; no Kobuki moves faster
       # than this, and a flung base could tunnel through an obstacle outside the slots.
-      data = data.replace(qvel=jnp.clip(data.qvel, -speed_limit, speed_limit))
-      contact = contact | jnp.any(_contacts(data).dist < self._touch)
-      return data, contact
+      return data.replace(qvel=jnp.clip(data.qvel, -speed_limit, speed_limit))
 
-    carry = jax.lax.fori_loop(0, cfg.substeps, substep, (data, jnp.bool_(False)))
+    data = jax.lax.fori_loop(0, cfg.substeps, substep, data)
 
     # MuJoCo detects contacts at the start of a step, so the last drive substep may end up to
     # one substep's travel (v_max * dt) inside an obstacle. The wheels stop for
     # `settle_substeps` more steps and the contacts push the base back out.
-    def settle(i, carry):
-      data, contact = carry
+    def settle(i, data):
       data = mjx.step(model, data.replace(ctrl=jnp.zeros(3)))
-      data = data.replace(qvel=jnp.clip(data.qvel, -speed_limit, speed_limit))
-      return data, contact | jnp.any(_contacts(data).dist < self._touch)
+      return data.replace(qvel=jnp.clip(data.qvel, -speed_limit, speed_limit))
 
-    data, contact = carry
-    carry = (data.replace(qvel=jnp.zeros_like(data.qvel)), contact)  # the wheels brake
-    return jax.lax.fori_loop(0, cfg.settle_substeps, settle, carry)
+    data = data.replace(qvel=jnp.zeros_like(data.qvel))  # the wheels brake
+    return jax.lax.fori_loop(0, cfg.settle_substeps, settle, data)
 
   # -- sensing ------------------------------------------------------------------------------
   def _observe(self, scene, pose, explored):
@@ -305,7 +355,11 @@ class LocoBotEnv:
     return obs, explored, visible
 
   def start(self, key: jax.Array, scene: types.Scene, obs_like: dict | None = None) -> State:
-    """A new episode's state before observing: robot at a start pose chosen by `key`."""
+    """A new episode's state before observing: robot at a start pose chosen by `key`.
+
+    `scene` is ONE apartment (checks.scene: a batch raises, pointing at Batched / vmap).
+    """
+    checks.scene(scene, "LocoBotEnv.start/reset")
     key, pick = jax.random.split(key)
     index = jax.random.randint(pick, (), 0, scene.start_pose.shape[0])
     pose = jnp.asarray(scene.start_pose)[index].astype(jnp.float32)
@@ -351,32 +405,42 @@ class LocoBotEnv:
          [n.turn_along, n.turn_lateral, math.radians(n.turn_yaw)],
          [n.turn_along, n.turn_lateral, math.radians(n.turn_yaw)],
          [0.0, 0.0, 0.0]], jnp.float32)
-    valid = (action >= 0) & (action < NUM_ACTIONS)
-    row = jnp.where(valid, action, NUM_ACTIONS)
+    row, valid = action_row(action, "LocoBotEnv.step/move")
     return nominal[row] + sigma[row] * jax.random.normal(key, (3,)), valid
 
   def step(self, state: State, action: jax.Array) -> State:
     """Executes one action and observes; see the module docstring for the action set."""
     return self.observe(self.move(state, action))
 
-  def move(self, state: State, action: jax.Array) -> State:
-    """Physics and odometry of one action; `obs` is left stale until `observe`."""
-    n = self.config.noise
+  def move(self, state: State, action) -> State:
+    """Physics and odometry of one action; `obs` is left stale until `observe`.
+
+    `action`: a scalar; the action rule (module docstring) decides whether it moves the robot.
+    """
+    cfg, n = self.config, self.config.noise
+    checks.scene(state.scene, "LocoBotEnv.step/move (state.scene)")
     key, k_act, k_sense = jax.random.split(state.key, 3)
-    action = jnp.asarray(action, jnp.int32)
     target_delta, valid = self._commanded_motion(action, k_act)
     model = self._model_with_obstacles(state.scene, state.pose[:2])
     data = state.data.replace(qvel=jnp.zeros_like(state.data.qvel))
-    data, contact = self._drive(model, data, state.pose, target_delta)
+    data = self._drive(model, data, state.pose, target_delta)
     pose = jnp.stack([data.qpos[0], data.qpos[1], geometry.wrap_angle(data.qpos[2])])
     data = data.replace(qpos=pose, qvel=jnp.zeros_like(data.qvel))
+    # A no-op leaves the robot exactly where it was (physics ran for vmap's sake; a contact
+    # would otherwise nudge a robot resting against something).
+    data = jax.tree.map(lambda new, old: jnp.where(valid, new, old), data, state.data)
+    pose = jnp.where(valid, pose, state.pose)
     # Odometry integrates the true per-step motion plus sensor noise (it drifts).
     true_delta = geometry.relative(state.pose, pose)
     sense_sigma = n.scale * jnp.array([n.sensor_xy, n.sensor_xy, math.radians(n.sensor_yaw)])
     odometry = geometry.compose(state.odometry, true_delta + sense_sigma * jax.random.normal(k_sense, (3,)))
-    # A forward step that covered under half its commanded distance was blocked.
-    blocked = (action == FORWARD) & (true_delta[0] < 0.5 * target_delta[0])
-    collided = contact | blocked
+    # Blocked: the executed motion fell short of the commanded one (module docstring): the
+    # translation along the commanded direction, or the turn in the commanded sense.
+    length = jnp.linalg.norm(target_delta[:2])
+    progress = jnp.dot(true_delta[:2], target_delta[:2]) / jnp.maximum(length, 1e-9)
+    turn_short = jnp.abs(target_delta[2]) - true_delta[2] * jnp.sign(target_delta[2])
+    collided = valid & ((length - progress > cfg.blocked_tolerance_m)
+                        | (turn_short > math.radians(cfg.blocked_tolerance_deg)))
     return state.replace(
         data=data, pose=pose, odometry=odometry, step=state.step + 1, collided=collided,
         collisions=state.collisions + collided.astype(jnp.int32),

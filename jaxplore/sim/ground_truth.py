@@ -60,6 +60,23 @@ def relevant_objects(visible_fraction: jax.Array, threshold: float = 0.10) -> ja
   return visible_fraction >= threshold
 
 
+def obstacle_distance(scene: types.Scene, xy: jax.Array) -> jax.Array:
+  """[] float32 signed distance, metres, from the point xy [2] to the nearest obstacle
+  rectangle: negative inside one (minus the depth to its boundary), +inf with none.
+
+  The robot's footprint (a disc of radius r at the pose) is `r - obstacle_distance` inside
+  the nearest obstacle where that is positive (the fuzz's penetration, sim/fuzz.py).
+  """
+  d = xy[None, :] - scene.obstacle_center                                  # [NO, 2]
+  c, s = jnp.cos(scene.obstacle_yaw), jnp.sin(scene.obstacle_yaw)
+  local = jnp.stack([c * d[:, 0] + s * d[:, 1], -s * d[:, 0] + c * d[:, 1]], -1)
+  q = jnp.abs(local) - scene.obstacle_half
+  outside = jnp.linalg.norm(jnp.maximum(q, 0.0), axis=-1)
+  inside = jnp.minimum(jnp.max(q, axis=-1), 0.0)
+  used = scene.obstacle_half[:, 0] > 0
+  return jnp.min(jnp.where(used, outside + inside, jnp.inf))
+
+
 def rasterise_occupancy(scene: types.Scene) -> np.ndarray:
   """The occupancy grid recomputed from the slot arrays (host, numpy): rooms free, obstacle
   rectangles (walls, object footprints) obstacles; cell centres decide. For tests and for

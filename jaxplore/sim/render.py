@@ -20,6 +20,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxplore.scenes import types
+from jaxplore.sim import checks
 from jaxplore.sim.camera import CameraConfig
 
 _BIG = 1e12       # "no intersection" ray parameter; larger than any real depth
@@ -130,7 +131,12 @@ def render(scene: types.Scene, pose: jax.Array, camera: CameraConfig = CameraCon
     scene: one apartment (no batch axis).
     pose: [3] float32 robot pose (x, y, yaw) in metres and radians; the eye is at
       (x, y, camera.height).
-    camera: the sensor settings.
+    camera: the sensor settings; camera.box_budget may not exceed the scene's box slots.
+
+  Shapes are checked (ValueError naming the argument, in jit too; a batch points at
+  `jax.vmap`). Non-finite pose rule: a pose with a NaN or inf renders the void frame — rgb 0
+  (black), depth 0 (no return), category 0 (void) and instance 0 everywhere — so it is
+  flagged, not a plausible picture: a finite pose always sees some floor, wall or ceiling.
 
   Returns:
     dict with
@@ -140,7 +146,14 @@ def render(scene: types.Scene, pose: jax.Array, camera: CameraConfig = CameraCon
       category: [H, W] int32 category id of the hit (wall 1, floor 2, ceiling 3, objects >= 5);
       instance: [H, W] int32 object instance id of the hit (0 for structure).
   """
+  checks.scene(scene, "render")
+  checks.shape(pose, (3,), "pose", "render")
+  slots = scene.box_center.shape[0]
+  if camera.box_budget > slots:
+    raise ValueError(f"render: camera.box_budget={camera.box_budget} exceeds the scene's "
+                     f"{slots} box slots; use 0 (no culling) or at most {slots}")
   pose = jnp.asarray(pose, jnp.float32)
+  finite = jnp.all(jnp.isfinite(pose))
   eye = jnp.stack([pose[0], pose[1], jnp.float32(camera.height)])
   horizontal, slope = _ray_directions(pose, camera)                      # [W, 2], [H]
   rows, cols = camera.rows, camera.width
@@ -225,5 +238,8 @@ def render(scene: types.Scene, pose: jax.Array, camera: CameraConfig = CameraCon
                         [scene.box_instance[box_slot], scene.cyl_instance[cyl_slot]],
                         jnp.zeros_like(box_slot)).astype(jnp.int32)
   valid = (t >= camera.min_depth) & (t <= camera.max_depth)
-  depth = jnp.where(valid, t, 0.0).astype(jnp.float32)
-  return dict(rgb=rgb, depth=depth, category=category, instance=instance)
+  depth = jnp.where(valid & finite, t, 0.0).astype(jnp.float32)
+  # The non-finite pose rule (docstring): the void frame.
+  return dict(rgb=jnp.where(finite, rgb, jnp.uint8(0)), depth=depth,
+              category=jnp.where(finite, category, types.CATEGORY_VOID),
+              instance=jnp.where(finite, instance, 0))

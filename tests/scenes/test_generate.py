@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy import ndimage
 
-from jaxplore.scenes import catalog, floorplan, generate, splits, types
+from jaxplore.scenes import catalog, floorplan, furnish, generate, splits, types
 
 SMALL = 20
 LARGE = 3
@@ -294,6 +294,63 @@ def test_start_poses_have_clearance(name):
     assert r >= 0
     rooms.add(r)
   assert len(rooms) >= min(int(s.num_rooms), 2)
+
+
+def _open_gaps(s, lo, hi):
+  """Gaps between two obstacle rectangles of width in (lo, hi) m that nothing else closes.
+
+  Rectangle-rectangle distance is the least vertex-to-rectangle distance either way (exact
+  for disjoint convex shapes); a gap is open when a disc of half its width (less 1 cm)
+  round the midpoint of the closest points is free of every other obstacle, i.e. the robot
+  could be pushed into it. Returns [(i, j, width)].
+  """
+  used = np.flatnonzero(s.obstacle_half[:, 0] > 0)
+  c, h, yaw = (s.obstacle_center[used].astype(np.float64), s.obstacle_half[used].astype(np.float64),
+               s.obstacle_yaw[used].astype(np.float64))
+  q = _corners(c, h, yaw)                                                  # [N, 4, 2]
+  n = len(used)
+  # Every vertex against every rectangle, in the rectangle's frame: distance and closest point.
+  d = q.reshape(-1, 1, 2) - c[None]                                        # [4N, N, 2]
+  co, si = np.cos(yaw)[None], np.sin(yaw)[None]
+  lx, ly = co * d[..., 0] + si * d[..., 1], -si * d[..., 0] + co * d[..., 1]
+  px, py = np.clip(lx, -h[:, 0], h[:, 0]), np.clip(ly, -h[:, 1], h[:, 1])
+  dist = np.hypot(lx - px, ly - py).reshape(n, 4, n)                       # [owner, k, other]
+  closest = np.stack([c[None, :, 0] + co * px - si * py, c[None, :, 1] + si * px + co * py],
+                     -1).reshape(n, 4, n, 2)
+  out = []
+  for i in range(n):
+    for j in range(i + 1, n):
+      cand = [(dist[i, k, j], q[i, k], closest[i, k, j]) for k in range(4)]
+      cand += [(dist[j, k, i], q[j, k], closest[j, k, i]) for k in range(4)]
+      w, a, b = min(cand, key=lambda t: t[0])
+      if not lo < w < hi:
+        continue
+      others = np.delete(np.arange(n), [i, j])
+      mid = (a + b) / 2
+      if _point_rect_dist(mid, c[others], h[others], yaw[others]).min() > w / 2 - 0.01:
+        out.append((int(used[i]), int(used[j]), float(w)))
+  return out
+
+
+def test_open_gaps_reference_finds_a_slot():
+  """The reference sees a 0.3 m slot between two boxes, and not the same slot walled off."""
+  s = _scene("small", "train", 0)
+  s = types.Scene(**{k: np.array(v) for k, v in vars(s).items()})
+  free = np.flatnonzero(s.obstacle_half[:, 0] == 0)[:3]
+  s.obstacle_center[free] = [(40.0, 40.0), (40.8, 40.0), (40.4, 40.0)]
+  s.obstacle_half[free[:2]] = (0.25, 0.25)
+  assert [(i, j) for i, j, w in _open_gaps(s, 0.2, 0.5)] == [(free[0], free[1])]
+  assert abs(_open_gaps(s, 0.2, 0.5)[0][2] - 0.3) < 1e-5
+  s.obstacle_half[free[2]] = (0.06, 0.3)  # a post filling the slot
+  assert _open_gaps(s, 0.2, 0.5) == []
+
+
+@pytest.mark.parametrize("name", SCENES, ids=lambda n: "/".join(map(str, n)))
+def test_no_gap_the_robot_could_wedge_into(name):
+  """No open gap of (NARROW_MAX, WALK_GAP) between two obstacles (furnish.py: a robot pushed
+  into one sinks into both sides and sticks)."""
+  gaps = _open_gaps(_scene(*name), furnish.NARROW_MAX + 1e-4, furnish.WALK_GAP - 1e-4)
+  assert not gaps, gaps
 
 
 def test_generate_batch():

@@ -104,8 +104,15 @@ def test_box_culling_is_exact_within_budget():
                     & jnp.any((v_in <= v_out) & (v_out > 0), 0)).sum())
     assert hittable <= 128, hittable  # the budget holds in this apartment, so culling is exact
     # Equal but where two coincident surfaces tie (a wall and a frame flush with it): the slot
-    # order differs after culling, so the tie may break the other way, 1 ulp apart.
-    np.testing.assert_allclose(np.asarray(a["depth"]), np.asarray(b["depth"]), rtol=1e-6)
-    for k in ("category", "instance", "rgb"):
+    # order differs after culling, so the tie may break the other way, a few ulp apart
+    # (6e-7 m at 0.38 m measured on small/val/3).
+    np.testing.assert_allclose(np.asarray(a["depth"]), np.asarray(b["depth"]), rtol=1e-5)
+    for k in ("category", "instance"):
       same = (np.asarray(a[k]) == np.asarray(b[k])).reshape(48 * 48, -1).all(-1)
       assert same.mean() > 0.995, (k, same.mean())
+    # Colour may also differ where two boxes of one category coincide (overlapping wall runs
+    # at a junction, each with its own paint jitter): a tie, same category and depth.
+    other = (np.asarray(a["rgb"]) != np.asarray(b["rgb"])).any(-1)
+    tie = (np.asarray(a["category"]) == np.asarray(b["category"])) & np.isclose(
+        np.asarray(a["depth"]), np.asarray(b["depth"]), rtol=1e-5)
+    assert np.all(tie[other]) and other.mean() < 0.02, other.mean()
