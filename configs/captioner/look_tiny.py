@@ -17,6 +17,7 @@ from jaxplore.train.config import load_base
 def get_config():
   c = load_base(__file__, "tiny.py")
   c.clip_workdir = "runs/clip-look-tiny"
+  c.max_seconds = 0.0          # wall-clock budget of the loop (0: none)
   c.data.family = "both"
   c.data.views_per_scene = 8
   c.data.train_dir = "data/views-look-tiny/train"

@@ -21,6 +21,7 @@ def get_config():
   c = load_base(__file__, "tiny.py")
   c.supervision = 1.0          # weight of the head's losses (0: off)
   c.hard_negatives = 4         # views per room-type group in a batch (0: uniform batches)
+  c.max_seconds = 0.0          # wall-clock budget of the loop (0: none)
   c.data.family = "both"
   c.data.views_per_scene = 8
   c.data.train_dir = "data/views-look-tiny/train"

@@ -167,6 +167,20 @@ def write_caption_folder(root: str, images: np.ndarray, captions: list[list[str]
 
 def load_uint8(ds: CaptionDataset, size: int) -> np.ndarray:
   """uint8 [N, size, size, 3] RGB of every image of `ds` (4x less device memory than
-  normalised float32; `caption.infer.normalize_uint8` normalises on device)."""
-  x = load_images(ds.image_paths, size, normalize=False)
-  return np.round(x * 255.0).astype(np.uint8)
+  normalised float32; `caption.infer.normalize_uint8` normalises on device).
+
+  Images already at `size` are decoded straight into the uint8 array (no float32 copy of
+  the whole set: 24,000 views at 128x128 would be 4.7 GB); others are resized as
+  `load_images` does, with the same rounding.
+  """
+  from PIL import Image
+
+  out = np.empty((len(ds), size, size, 3), np.uint8)
+  for i, p in enumerate(ds.image_paths):
+    im = Image.open(p).convert("RGB")
+    if im.size == (size, size):
+      out[i] = np.asarray(im, np.uint8)
+    else:
+      x = np.asarray(im.resize((size, size), Image.BICUBIC), np.float32) / 255.0
+      out[i] = np.round(x * 255.0).astype(np.uint8)
+  return out

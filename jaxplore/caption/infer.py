@@ -173,16 +173,19 @@ def pooling_weights(boxes: np.ndarray, valid: np.ndarray, grid_side: int) -> np.
 
 
 def dataset_features(clip: LoadedCLIP, ds: data_lib.CaptionDataset, kind: str,
-                     max_objects: int, chunk: int) -> Features:
+                     max_objects: int, chunk: int, grid_fn: Callable | None = None
+                     ) -> Features:
   """CLIP grid ("grid") or region ("region") features of every image of `ds`, on device.
 
   Grid: the CLIP's grid tokens [N, G, F]. Region: those tokens mean-pooled inside each
   visible instance's true box [N, 1 + max_objects, F] + mask + boxes (module docstring).
+  `grid_fn`: a `make_grid_encoder(clip.graphdef)` to reuse (one compile for many sets).
   """
   if kind not in ("grid", "region"):
     raise ValueError(f"features={kind!r}: choose 'grid' or 'region'")
   images = data_lib.load_uint8(ds, clip.image_size)
-  grid = jnp.asarray(batched(make_grid_encoder(clip.graphdef), (clip.state,), images, chunk))
+  grid_fn = grid_fn or make_grid_encoder(clip.graphdef)
+  grid = jnp.asarray(batched(grid_fn, (clip.state,), images, chunk))
   if kind == "grid":
     return Features(grid, None, None)
   g = int(round(np.sqrt(grid.shape[1])))

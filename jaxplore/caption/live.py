@@ -12,6 +12,13 @@ function compiles for one shape whatever number of views a speaker selects. Fram
 to the CLIP's input size on device by `resize_frames` (antialiased bicubic, the kernel of
 `speaker.activation.preprocess`), so the activation speaker, the captioner and CLIP-S all see
 the same pixels.
+
+Resolution: a captioner is trained on views rendered at its run's `data.size` and read by its
+CLIP at `image_size` (the same side in every recipe: 128 for the shipped weights, the agent's
+camera). `trained_size` is that side; the agent's frames are resized to `image_size`
+(`resize_frames`), so for a model trained at the camera's resolution they go in untouched,
+rendered exactly as its training views were. A model trained at another side (e.g. the old
+64x64 CPU weights) sees resized frames, and `resolution_note(camera_side)` says so.
 """
 from __future__ import annotations
 
@@ -25,7 +32,7 @@ from flax import nnx
 
 from jaxplore.caption import infer
 from jaxplore.caption import tokenizer as tok_lib
-from jaxplore.caption.load import load_captioner, load_clip
+from jaxplore.caption.load import clip_workdir_of, load_captioner, load_clip
 
 DEFAULT_WEIGHTS = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(
     os.path.abspath(__file__)))), "weights", "captioner")
@@ -97,11 +104,8 @@ class LiveCaptioner:
                        "agent's views are captioned whole, so pass a grid (CLIP-feature) "
                        "captioner")
     # Shipped weights keep their CLIP inside (weights/captioner/clip); a training workdir
-    # names the CLIP it was trained on.
-    clip_dir = os.path.join(workdir, "clip")
-    if not os.path.isdir(clip_dir):
-      clip_dir = self.captioner.sidecar.get("clip_workdir", "")
-    self.clip = load_clip(clip_dir)
+    # names the CLIP it was trained on, relative to itself.
+    self.clip = load_clip(clip_workdir_of(workdir, self.captioner.sidecar))
     self.workdir = workdir
     self.batch = batch
     self.beam = beam
@@ -121,6 +125,22 @@ class LiveCaptioner:
   def image_size(self) -> int:
     """The CLIP's input side, pixels."""
     return self.clip.image_size
+
+  @property
+  def trained_size(self) -> int:
+    """The side of the views the captioner was trained on, pixels (its run's data.size;
+    the CLIP's input side for sidecars without one)."""
+    d = (self.captioner.sidecar.get("config") or {}).get("data") or {}
+    return int(d.get("size") or self.image_size)
+
+  def resolution_note(self, camera_side: int) -> str | None:
+    """None when frames of `camera_side` pixels reach the model as it was trained (no
+    resize); else a sentence saying what is resized to what."""
+    if camera_side == self.image_size == self.trained_size:
+      return None
+    return (f"the captioner was trained on {self.trained_size}x{self.trained_size} views (CLIP "
+            f"input {self.image_size}x{self.image_size}); the agent's {camera_side}x"
+            f"{camera_side} frames are resized to {self.image_size}x{self.image_size}")
 
   def encode(self, frames: np.ndarray) -> ViewFeatures:
     """CLIP features of uint8 [N, S, S, 3] frames at `image_size` (`resize_frames`)."""

@@ -665,3 +665,50 @@ def ensure_views(folder: str, split: str, count: int, family: str, size: int,
   if len(ds) == 0:
     raise ValueError(f"{folder}/captions.json has no captioned images")
   return ds
+
+
+def make_split_folders(root: str, size: int, n_train: int, n_eval: int,
+                       train_views_per_scene: int = 16, workers: int = 1,
+                       seed: int = 0) -> dict[str, str]:
+  """The train / val / test folders of a both-families recipe (scripts/gpu_captioner.sh).
+
+  `root/<split>/parts/<family>` per family (`family_parts`; n_train views split evenly,
+  `train_views_per_scene` per apartment; n_eval val and n_eval test views per family, 8 per
+  apartment) made by one worker pool (`generate_many`), and their unions in `root/<split>`
+  (`combine_folders`): the folders a family="both" config reads. Parts already written are
+  kept. Returns {split: folder}.
+  """
+  specs, unions = [], {}
+  for split, count, per in (("train", n_train, train_views_per_scene),
+                            ("val", 2 * n_eval, 8), ("test", 2 * n_eval, 8)):
+    parts = family_parts(os.path.join(root, split), count)
+    unions[split] = [p for _, p, n in parts if n > 0]
+    cfg = ViewsConfig(size=size, views_per_scene=per)
+    specs += [FolderSpec(split, n, p, fam, size, seed, cfg) for fam, p, n in parts
+              if n > 0 and not os.path.isfile(os.path.join(p, "captions.json"))]
+  generate_many(specs, workers=workers)
+  return {split: combine_folders(os.path.join(root, split), parts)
+          for split, parts in unions.items()}
+
+
+def main(argv=None) -> None:
+  """`python -m jaxplore.caption.views --root DIR ...`: `make_split_folders` (a module run,
+  so the spawned workers can re-import it)."""
+  import argparse
+  p = argparse.ArgumentParser(description=make_split_folders.__doc__.splitlines()[0])
+  p.add_argument("--root", required=True)
+  p.add_argument("--size", type=int, default=128)
+  p.add_argument("--train", type=int, required=True, help="train views (both families)")
+  p.add_argument("--eval", type=int, required=True, help="val and test views per family")
+  p.add_argument("--train-views-per-scene", type=int, default=16)
+  p.add_argument("--workers", type=int, default=1)
+  p.add_argument("--seed", type=int, default=0)
+  a = p.parse_args(argv)
+  out = make_split_folders(a.root, a.size, a.train, a.eval, a.train_views_per_scene,
+                           a.workers, a.seed)
+  print(json.dumps({s: len(data.read_captions_json(f)["images"]) for s, f in out.items()}),
+        flush=True)
+
+
+if __name__ == "__main__":
+  main()

@@ -48,6 +48,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -58,9 +59,32 @@ NOCOCO_SUFFIX = "-nococo"
 ROW_KEYS = ("image_id", "caption", "references", "CIDEr-D", "CLIP-S")
 
 
+class Models(NamedTuple):
+  """A captioner and its CLIP loaded once, with their jitted encoders (`load_models`), so
+  several splits are decoded without reloading or recompiling."""
+  checkpoint: str
+  captioner: Any
+  clip: Any
+  clip_dir: str
+  encoders: tuple
+  grid: Any
+
+
+def load_models(checkpoint: str) -> Models:
+  """The captioner of `checkpoint` and the CLIP it was trained on (`caption.load`)."""
+  from jaxplore.caption import infer
+  from jaxplore.caption.load import clip_workdir_of, load_captioner, load_clip
+  cap = load_captioner(checkpoint)
+  clip_dir = clip_workdir_of(checkpoint, cap.sidecar)
+  clip = load_clip(clip_dir)
+  return Models(checkpoint, cap, clip, clip_dir, infer.make_encoders(clip.graphdef),
+                infer.make_grid_encoder(clip.graphdef))
+
+
 def evaluate(checkpoint: str, split: str = "test", beam: int = 3, out: str | None = None,
              data_dir: str | None = None, max_images: int = 0, chunk: int = 32,
-             meteor: bool = True, coco: bool = True, matcher: str = "auto") -> dict:
+             meteor: bool = True, coco: bool = True, matcher: str = "auto",
+             models: Models | None = None) -> dict:
   """Decodes `split` with the captioner of `checkpoint` and scores it.
 
   Args:
@@ -75,6 +99,7 @@ def evaluate(checkpoint: str, split: str = "test", beam: int = 3, out: str | Non
     coco: False computes CLIP-S and grounding only (no Java needed); the COCO metrics are
       null until `rescore(out)`.
     matcher: how mentioned objects are found (`grounding.mentions`: auto, spacy, synonyms).
+    models: `load_models(checkpoint)` already loaded (several splits in one process).
 
   Returns:
     {"metrics": {name: float | None}, "grounding", "SPICE_reason", "coco", "step", "split",
@@ -84,7 +109,7 @@ def evaluate(checkpoint: str, split: str = "test", beam: int = 3, out: str | Non
   from jaxplore.caption import data as data_lib
   from jaxplore.caption import infer
   from jaxplore.caption import tokenizer as tok_lib
-  from jaxplore.caption.load import WeightsError, clip_workdir_of, load_captioner, load_clip
+  from jaxplore.caption.load import WeightsError
   from jaxplore.caption.views import ensure_views
   from jaxplore.eval import caption_metrics
 
@@ -94,10 +119,9 @@ def evaluate(checkpoint: str, split: str = "test", beam: int = 3, out: str | Non
     raise ValueError(f"--beam {beam} must be >= 1")
   if coco:
     caption_metrics.require_java()  # fail before minutes of decoding, not after
-  cap = load_captioner(checkpoint)
+  models = models or load_models(checkpoint)
+  cap, clip, clip_dir = models.captioner, models.clip, models.clip_dir
   side = cap.sidecar
-  clip_dir = clip_workdir_of(checkpoint, side)
-  clip = load_clip(clip_dir)
   if data_dir is None:
     d = (side.get("config") or {}).get("data")
     if not isinstance(d, dict) or not {"val_dir", "val_count", "family", "size",
@@ -112,7 +136,8 @@ def evaluate(checkpoint: str, split: str = "test", beam: int = 3, out: str | Non
   if max_images:
     ds = data_lib.CaptionDataset(ds.root, ds.image_ids[:max_images],
                                  ds.image_paths[:max_images], ds.captions[:max_images])
-  feats = infer.dataset_features(clip, ds, side["features"], side["max_objects"], chunk)
+  feats = infer.dataset_features(clip, ds, side["features"], side["max_objects"], chunk,
+                                 grid_fn=models.grid)
   infer.check_feature_dim(feats, cap.config, clip_dir)
   cands = infer.caption_split(cap.graphdef, cap.params, feats, cap.tokenizer,
                               cap.config.max_len, chunk, beam=beam)
@@ -120,7 +145,7 @@ def evaluate(checkpoint: str, split: str = "test", beam: int = 3, out: str | Non
   images = data_lib.load_uint8(ds, clip.image_size)
   ids = tok_lib.encode_captions(clip.tokenizer, cands, clip.text_len)
   # CLIP-S per image, in batches (the CLIP's own image normalisation).
-  enc_img, enc_txt = infer.make_encoders(clip.graphdef)
+  enc_img, enc_txt = models.encoders
   img = infer.batched(enc_img, (clip.state,), images, chunk)
   txt = infer.batched(enc_txt, (clip.state,), ids, chunk)
   clip_s = caption_metrics.clip_s_from_embeddings(img, txt)
