@@ -253,11 +253,31 @@ def _stored(x):
   return jax.random.key_data(x) if _is_key(x) else x
 
 
+def _target_sharding(x) -> jax.sharding.NamedSharding | None:
+  """The sharding a restore puts leaf `x` on: a ShapeDtypeStruct's NamedSharding (the
+  'data' mesh of `jaxplore.parallel`); None for anything else (restored on the host, then
+  the default device, as before meshes)."""
+  s = getattr(x, "sharding", None) if isinstance(x, jax.ShapeDtypeStruct) else None
+  return s if isinstance(s, jax.sharding.NamedSharding) else None
+
+
 def _stored_spec(x) -> jax.ShapeDtypeStruct:
-  """Shape and dtype on disk of a target leaf (an array or a ShapeDtypeStruct)."""
+  """Shape, dtype (and target sharding) on disk of a target leaf (an array or a
+  ShapeDtypeStruct)."""
   if _is_key(x):
-    return jax.eval_shape(jax.random.key_data, jax.ShapeDtypeStruct(np.shape(x), x.dtype))
-  return jax.ShapeDtypeStruct(np.shape(x), x.dtype)
+    spec = jax.eval_shape(jax.random.key_data, jax.ShapeDtypeStruct(np.shape(x), x.dtype))
+    return jax.ShapeDtypeStruct(spec.shape, spec.dtype, sharding=_target_sharding(x))
+  return jax.ShapeDtypeStruct(np.shape(x), x.dtype, sharding=_target_sharding(x))
+
+
+def _host_value(x):
+  """What `Checkpointer.save` hands orbax for leaf `x`: a numpy array, except for an array
+  of which this process holds only some shards (several processes, a batch-sharded leaf):
+  that one stays a jax.Array, and orbax has each process write the shards it owns."""
+  x = _stored(x)
+  if isinstance(x, jax.Array) and not (x.is_fully_addressable or x.is_fully_replicated):
+    return x
+  return np.asarray(jax.device_get(x))
 
 
 def _as_target(x, like):
@@ -316,7 +336,11 @@ def signature(flat: dict[str, Any]) -> dict[str, tuple[tuple[int, ...], str]]:
 
 def _empty(like):
   """The value of an empty target leaf, which a checkpoint does not store."""
-  return _as_target(np.zeros(_stored_spec(like).shape, _stored_spec(like).dtype), like)
+  spec = _stored_spec(like)
+  zeros = np.zeros(spec.shape, spec.dtype)
+  if spec.sharding is not None:
+    zeros = jax.device_put(zeros, spec.sharding)
+  return _as_target(zeros, like)
 
 
 # ------------------------------------------------------------------------------------------
@@ -346,6 +370,13 @@ class Checkpointer:
 
   Not jittable (host I/O). Saves are synchronous: the trainer saves rarely, and a save that
   is known to be on disk is what makes "keep the last good checkpoint" true.
+
+  Devices and processes: a restore target of ShapeDtypeStructs with NamedShardings (a
+  'data' mesh) is read straight into those shardings, whatever device count wrote the
+  checkpoint: it holds whole arrays, never per-device pieces. With several processes
+  (`jax.distributed`) every process calls save and restore on the same folder (a shared
+  file system): orbax writes replicated (numpy) leaves and the sidecar from process 0 once,
+  and a batch-sharded leaf shard by shard from the processes that own them.
 
   Raises (every method): StorageError for file-system failures and damaged checkpoints.
   """
@@ -382,10 +413,10 @@ class Checkpointer:
     A failed save leaves no half-written folder behind (orbax's temporary one is removed) and
     the checkpoints already on disk untouched.
     """
-    flat = flatten(jax.device_get(jax.tree.map(_stored, state)))
+    flat = flatten(jax.tree.map(_host_value, state))
     # Orbax refuses empty arrays (MJX data has some); their shape is all there is to them,
     # and a restore takes it from the target.
-    nested = nest({p: np.asarray(x) for p, x in flat.items() if np.size(x)})
+    nested = nest({p: x for p, x in flat.items() if np.size(x)})
     try:
       with _quiet_orbax():
         self._manager.save(int(step), args=ocp.args.Composite(
@@ -404,7 +435,7 @@ class Checkpointer:
   def _remove_partial(self, step: int) -> None:
     # Frees the space a failed write took; a complete step folder is never touched here.
     prefix = f"{int(step)}.orbax-checkpoint-tmp"
-    if os.path.isdir(self.directory):
+    if jax.process_index() == 0 and os.path.isdir(self.directory):   # one process deletes
       for name in os.listdir(self.directory):
         if name.startswith(prefix):
           shutil.rmtree(os.path.join(self.directory, name), ignore_errors=True)

@@ -416,6 +416,14 @@ def main(argv=None):
   bn.add_argument("--config", default="configs/navigator/default.py",
                   help="navigator config (its reward, grid, planner, PPO settings)")
   bn.add_argument("--calls", type=int, default=2, help="timed calls per point")
+  bn.add_argument("--devices", default="",
+                  help="scaling mode (bench.scaling): comma-separated device counts, e.g. "
+                  "1,2,4,8; --batch is then per device, rows go to "
+                  "benchmarks/results/scaling.csv (or --csv)")
+  bn.add_argument("--profile", default=None,
+                  help="scaling mode: trace each point into this folder and print its "
+                  "device-time breakdown")
+  bn.add_argument("--profile-calls", type=int, default=1, help="traced calls per point")
   bn.add_argument("--csv", default=None, help="append rows to this CSV")
   bn.add_argument("--json", action="store_true", help="print machine-readable results")
   bn.set_defaults(fn=lambda a: __import__("jaxplore.bench.navigator",
@@ -478,6 +486,10 @@ def main(argv=None):
   bc.add_argument("--profile", default=None,
                   help="trace each point into this folder and print its device-time breakdown")
   bc.add_argument("--profile-calls", type=int, default=3, help="traced calls per point")
+  bc.add_argument("--devices", default="",
+                  help="scaling mode (bench.scaling): XE train tokens/s on each of these "
+                  "device counts, e.g. 1,2,4,8; --batch is then per device, rows go to "
+                  "benchmarks/results/scaling.csv (or --csv)")
   bc.set_defaults(fn=lambda a: __import__("jaxplore.bench.captioner",
                                           fromlist=["main"]).main(a))
 
@@ -490,6 +502,11 @@ def main(argv=None):
       p.error(f"unrecognized arguments: {' '.join(unknown)}")
     a.overrides = unknown
   try:
+    if a.command in ("train", "evaluate", "bench"):
+      # Several processes (hosts) when the coordinator variables ask for it; before any
+      # JAX computation (jaxplore.parallel).
+      from jaxplore import parallel
+      parallel.initialize()
     a.fn(a)
   except (ValueError, TypeError) as err:
     print(f"jaxplore {a.command}: error: {err}", file=sys.stderr)

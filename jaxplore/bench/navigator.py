@@ -144,6 +144,9 @@ def measure(config, batch: int, steps: int, modes: list[str], calls: int) -> lis
 
 
 def main(a) -> list[dict]:
+  if getattr(a, "devices", None):   # the scaling mode: 1..N devices, --batch per device
+    from jaxplore.bench import scaling
+    return scaling.navigator(a)
   batches = [int(b) for b in str(a.batch).split(",") if b.strip()]
   if not batches or min(batches) < 1:
     raise ValueError(f"--batch={a.batch!r} must list positive batch sizes, e.g. 64,256")

@@ -36,7 +36,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any
+from typing import Any, Callable
 
 import jax
 import jax.numpy as jnp
@@ -194,7 +194,8 @@ def make_optimizer(cfg: PPOConfig) -> optax.GradientTransformation:
 
 
 def ppo_update(params: nnx.State, opt_state: optax.OptState, batch: Batch, key: jax.Array,
-               graphdef: nnx.GraphDef, cfg: PPOConfig, tx: optax.GradientTransformation
+               graphdef: nnx.GraphDef, cfg: PPOConfig, tx: optax.GradientTransformation,
+               constrain: Callable[[Batch], Batch] | None = None
                ) -> tuple[nnx.State, optax.OptState, dict[str, jax.Array]]:
   """One PPO update: cfg.epochs x cfg.minibatches Adam steps in nested `lax.scan`s.
 
@@ -205,16 +206,22 @@ def ppo_update(params: nnx.State, opt_state: optax.OptState, batch: Batch, key: 
 
   Args:
     params: policy state from `nnx.split`; opt_state: `tx.init(params)`.
-    batch: Batch with leading axis N, a multiple of cfg.minibatches.
+    batch: Batch with leading axis N, a multiple of cfg.minibatches; or leading axes
+      [T, B] (a rollout as collected, N = T * B): sample j is then [j // B, j % B], the
+      row of `flatten_rollout`'s [T * B] batch, so the update is the same, without the
+      reshape (which would move a batch sharded over B between devices).
     key: PRNG key for the per-epoch permutations.
     graphdef: the policy's graph definition; cfg: PPOConfig; tx: `make_optimizer(cfg)`.
+    constrain: applied to each gathered minibatch (e.g. `jaxplore.parallel.constrain`,
+      which shards it over the devices, so XLA averages the gradient across them).
 
   Returns:
     (new params, new opt_state, metrics): the `ppo_loss` metrics and `grad_norm` (the
     minibatch gradient's global norm before clipping), each [] float32, the mean over all
     epochs x minibatches steps; and `approx_kl_last_epoch`, the last epoch's mean KL.
   """
-  n = int(batch.action.shape[0])
+  lead = tuple(int(d) for d in batch.action.shape)   # [N] or [T, B]: one action a sample
+  n = math.prod(lead)
   if n % cfg.minibatches or n // cfg.minibatches < 2:
     raise ValueError(f"ppo_update: the batch size N={n} must be a multiple of "
                      f"PPOConfig.minibatches={cfg.minibatches} with >= 2 samples per "
@@ -224,7 +231,13 @@ def ppo_update(params: nnx.State, opt_state: optax.OptState, batch: Batch, key: 
 
   def minibatch_step(carry, idx):
     params, opt_state = carry
-    minibatch = jax.tree.map(lambda x: jnp.take(x, idx, axis=0), batch)
+    if len(lead) == 1:
+      minibatch = jax.tree.map(lambda x: jnp.take(x, idx, axis=0), batch)
+    else:
+      where = jnp.unravel_index(idx, lead)
+      minibatch = jax.tree.map(lambda x: x[where], batch)
+    if constrain is not None:
+      minibatch = constrain(minibatch)
     (_, metrics), grads = grad_fn(params, graphdef, minibatch, cfg)
     metrics["grad_norm"] = optax.tree.norm(grads)
     updates, opt_state = tx.update(grads, opt_state, params)

@@ -46,6 +46,7 @@ import numpy as np
 from tqdm import tqdm
 
 from jaxplore import checkpoint as ckpt_lib
+from jaxplore import parallel
 from jaxplore.report import curves
 from jaxplore.train.logging import MetricWriter, StepRate
 
@@ -97,6 +98,10 @@ class Job:
     tensorboard: also write TensorBoard events.
     progress: show the progress bar.
     eval_message: (step, validation metrics) -> a line printed under the bar, or None.
+    shardings: state (arrays or ShapeDtypeStructs) -> where its leaves live (a matching
+      tree of shardings, or one sharding; `jaxplore.parallel`): a checkpoint is restored
+      straight into them, whatever device count wrote it, and a fresh state is placed on
+      them. None: arrays restored on the default device (one-device jobs).
   """
   name: str
   workdir: str
@@ -119,6 +124,7 @@ class Job:
   tensorboard: bool = True
   progress: bool = True
   eval_message: Callable[[int, dict], str] | None = None
+  shardings: Callable[[Any], Any] | None = None
 
   def __post_init__(self):
     for name in ("total_steps", "log_every", "eval_every", "checkpoint_every"):
@@ -197,6 +203,16 @@ def check_models(job: Job, side: dict, where: str) -> None:
 # The loop.
 
 
+class _NoWriter:
+  """The metric writer of a non-primary process: writes nothing."""
+
+  def write(self, step: int, metrics) -> None:
+    pass
+
+  def close(self) -> None:
+    pass
+
+
 def _host(x) -> np.ndarray:
   return np.asarray(jax.device_get(x))
 
@@ -228,6 +244,7 @@ def run(job: Job) -> dict:
   workdir = ckpt_lib.check_writable(job.workdir)
   ckpt_lib.check_writable(os.path.join(workdir, "checkpoints"))
   ckpt = ckpt_lib.Checkpointer(workdir, max_to_keep=job.max_to_keep)
+  primary = parallel.is_primary()
   writer = bar = None
   failed_storage = False
   try:
@@ -238,14 +255,20 @@ def run(job: Job) -> dict:
       side = ckpt.read_sidecar(latest)
       check_models(job, side, ckpt.step_dir(latest))
       like = job.like(side) if job.like is not None else jax.eval_shape(job.init)
+      if job.shardings is not None:
+        like = parallel.with_shardings(like, job.shardings(like))
       state = ckpt.restore(like, latest)
+    if job.shardings is not None:
+      state = parallel.place(state, job.shardings(state))
     start = int(job.step_of(state))
     if start > job.total_steps:
       raise ValueError(f"workdir {job.workdir} holds step {start} > total_steps="
                        f"{job.total_steps}; raise total_steps or use a fresh workdir")
     # Rows and events of steps after `start` were written by a run stopped after its last
     # checkpoint: this run writes those steps again.
-    writer = MetricWriter(workdir, tensorboard=job.tensorboard, start_step=start)
+    # With several processes (jax.distributed) only the primary writes logs and curves.
+    writer = (MetricWriter(workdir, tensorboard=job.tensorboard, start_step=start)
+              if primary else _NoWriter())
     run_config = json.loads(job.config.to_json())
 
     def save(step, state):
@@ -256,7 +279,7 @@ def run(job: Job) -> dict:
     rates: dict[str, StepRate] = {}
     t0 = time.time()
     bar = tqdm(total=job.total_steps, initial=start, desc=f"train {job.name}", unit="step",
-               disable=not job.progress)
+               disable=not (job.progress and primary))
     while step < job.total_steps:
       t_call = time.perf_counter()
       try:
@@ -300,7 +323,7 @@ def run(job: Job) -> dict:
       if job.evaluate is not None and (step % job.eval_every == 0 or due):
         last_val, evaluated = dict(job.evaluate(state)), True
         writer.write(step, last_val)
-        if job.progress and job.eval_message is not None:
+        if job.progress and primary and job.eval_message is not None:
           tqdm.write(job.eval_message(step, last_val))
       if step % job.checkpoint_every == 0 or due:
         save(step, state)
@@ -323,5 +346,5 @@ def run(job: Job) -> dict:
     if writer is not None:
       writer.close()
     ckpt.close()
-    if not failed_storage:   # the disk that failed would fail the picture too
+    if not failed_storage and primary:   # the disk that failed would fail it too
       curves.write_run_curves(workdir)   # <workdir>/curves.png, also after a NaN stop

@@ -36,7 +36,7 @@ from typing import Any, Literal
 import jax
 import jax.numpy as jnp
 
-from jaxplore import geometry
+from jaxplore import geometry, parallel
 from jaxplore.mapping.navigator_maps import MapFn, NavMapConfig
 from jaxplore.mapping.projection import LocalMapConfig
 from jaxplore.mapping.registration import anticipation_target
@@ -82,10 +82,15 @@ class MapperData:
   `map_fn(params, rgb, depth) -> probs` (`mapping.train.make_apply`, one frame) is needed
   only with prev_local = "mapper"; with "projection" the data do not depend on the model.
   The carry is a pytree (checkpoint it to resume the same episodes).
+
+  mesh: a 'data' mesh (`jaxplore.parallel`): the B robots (carry [B], samples [T, B]) are
+  sharded over its devices, B a multiple of their count; each process generates the
+  apartments of its own robots (`parallel.process_range`). None: the default device.
   """
 
   def __init__(self, cfg: DataConfig, local: LocalMapConfig,
-               env_config: EnvConfig = EnvConfig(), map_fn: MapFn | None = None):
+               env_config: EnvConfig = EnvConfig(), map_fn: MapFn | None = None,
+               mesh=None):
     if cfg.prev_local == "mapper" and map_fn is None:
       raise ValueError("DataConfig.prev_local='mapper' needs map_fn (mapping.train.make_apply)")
     self.cfg, self.local, self.env_config = cfg, local, env_config
@@ -95,8 +100,15 @@ class MapperData:
     self.agent = rollout.Agent(env=env, policy=scripted.make_policy(env_config.camera),
                                policy_init=scripted.init, mapping=mapping)
     indices = range(cfg.first_scene, cfg.first_scene + cfg.num_envs)
-    self.scenes = jax.tree.map(jnp.asarray, generate.generate_batch(cfg.family, cfg.split,
-                                                                    indices))
+    self.mesh = mesh
+    if mesh is None:
+      self.scenes = jax.tree.map(jnp.asarray, generate.generate_batch(cfg.family, cfg.split,
+                                                                      indices))
+    else:
+      mine = [indices[i] for i in parallel.process_range(cfg.num_envs)]
+      self.scenes = parallel.host_local_batch(
+          generate.generate_batch(cfg.family, cfg.split, mine), mesh, cfg.num_envs,
+          "DataConfig.num_envs")
     self.reset = jax.jit(self._reset)
     self.rollout = jax.jit(self._rollout, donate_argnums=0)
 
@@ -107,8 +119,9 @@ class MapperData:
     b = self.cfg.num_envs
     k_env, k_agent = jax.random.split(key)
     reset = rollout.batched(functools.partial(rollout.reset, self.agent), shared=(3,))
-    return reset(jax.random.split(k_env, b), jax.random.split(k_agent, b), self.scenes,
-                 self._params(mapper_params))
+    shard = functools.partial(parallel.constrain, mesh=self.mesh)
+    return shard(reset(shard(jax.random.split(k_env, b)), shard(jax.random.split(k_agent, b)),
+                       self.scenes, self._params(mapper_params)))
 
   def _sample(self, prev: rollout.AgentState, new: rollout.AgentState) -> dict:
     """The training sample of one robot's step (module docstring)."""
@@ -125,20 +138,25 @@ class MapperData:
   def _rollout(self, carry: rollout.AgentState, key: jax.Array, mapper_params: Any = None
                ) -> tuple[rollout.AgentState, dict[str, jax.Array]]:
     """T steps of B robots; `key` seeds this call's policy randomness. -> samples [T, B]."""
-    carry = carry.replace(key=jax.random.split(key, self.cfg.num_envs))
+    shard = functools.partial(parallel.constrain, mesh=self.mesh)
+    carry = shard(carry.replace(key=jax.random.split(key, self.cfg.num_envs)))
     run = rollout.batched(functools.partial(rollout.rollout, self.agent,
                                             steps=self.cfg.rollout_steps,
                                             record=self._sample), shared=(1,))
     carry, samples = run(carry, self._params(mapper_params))
-    return carry, jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), samples)
+    return shard(carry), shard(jax.tree.map(lambda x: jnp.swapaxes(x, 0, 1), samples), axis=1)
 
 
 def flatten_and_shuffle(samples: dict[str, jax.Array], key: jax.Array | None
                         ) -> dict[str, jax.Array]:
-  """[T, B, ...] samples -> [T*B, ...], permuted by `key` (None keeps the order). Jittable."""
-  flat = jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), samples)
+  """[T, B, ...] samples -> [T*B, ...], permuted by `key` (None keeps the order). Jittable.
+
+  Row i of the result is sample perm[i] of the time-major flattening (t * B + b); it is
+  gathered from [T, B] directly, which leaves a batch sharded over B where it is until
+  the gather (a reshape first would move it between devices).
+  """
   if key is None:
-    return flat
-  n = jax.tree.leaves(flat)[0].shape[0]
-  perm = jax.random.permutation(key, n)
-  return jax.tree.map(lambda x: x[perm], flat)
+    return jax.tree.map(lambda x: x.reshape((-1,) + x.shape[2:]), samples)
+  t, b = jax.tree.leaves(samples)[0].shape[:2]
+  perm = jax.random.permutation(key, t * b)
+  return jax.tree.map(lambda x: x[perm // b, perm % b], samples)

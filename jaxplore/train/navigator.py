@@ -36,6 +36,7 @@ import ml_collections
 import numpy as np
 
 from jaxplore import checkpoint as ckpt_lib
+from jaxplore import parallel
 from jaxplore import rewards as rewards_lib
 from jaxplore.mapping import pipelines, registration
 from jaxplore.nav import frontier as frontier_lib
@@ -127,8 +128,13 @@ def build(config: ml_collections.ConfigDict) -> tuple[Parts, dict]:
 
 
 def scene_pool(family: str, count: int):
-  """The first `count` train apartments of the family, stacked (device arrays)."""
-  return jax.tree.map(jnp.asarray, generate.generate_batch(family, "train", range(count)))
+  """The first `count` train apartments of the family, stacked (device arrays).
+
+  With several processes each generates its block of them (`parallel.process_range`) and
+  every host gets the whole pool (`parallel.gather_hosts`): envs draw from all of it.
+  """
+  local = generate.generate_batch(family, "train", parallel.process_range(count))
+  return jax.tree.map(jnp.asarray, parallel.gather_hosts(local, count))
 
 
 # ------------------------------------------------------------------------------------------
@@ -171,12 +177,16 @@ def _to_time_major(x: jax.Array) -> jax.Array:
   return jnp.swapaxes(x, 1, 2).reshape((w * k, b) + x.shape[3:])
 
 
-def make_collect(parts: Parts, pool, seed: int):
+def make_collect(parts: Parts, pool, seed: int, mesh=None):
   """collect(state, step) -> the iteration's rollout (module docstring, steps 1-2): a dict of
   the final AgentStates 'final' [B], the windows' global samples 'global' [W, B, ...], the
   per-step outputs 'steps' [T, B, ...], the first curiosity frame, the bootstrap values
-  'v_local' / 'v_global' [B] and the update keys. Pure; jit it (the bench times it alone)."""
+  'v_local' / 'v_global' [B] and the update keys. Pure; jit it (the bench times it alone).
+
+  mesh: a 'data' mesh (`jaxplore.parallel`): the env batch B is sharded over its devices
+  (B a multiple of their count); the keys and apartments of env i do not depend on it."""
   nav = parts.nav
+  shard = functools.partial(parallel.constrain, mesh=mesh)
   b, W = parts.num_envs, parts.windows
   n_pool = jax.tree.leaves(pool)[0].shape[0]
   base_key = jax.random.key(seed)
@@ -186,20 +196,22 @@ def make_collect(parts: Parts, pool, seed: int):
     key = jax.random.fold_in(base_key, step)
     k_env, k_agent, k_local, k_global = jax.random.split(key, 4)
     idx = (step * b + jnp.arange(b)) % n_pool
-    scenes = jax.tree.map(lambda x: x[idx], pool)
+    scenes = shard(jax.tree.map(lambda x: x[idx], pool))
     nav_params = {"global": state["global"], "local": state["local"]}
     agent = make_agent(parts, nav_params, state["reward"])
     reset = rollout.batched(functools.partial(rollout.reset, agent), shared=(3,))
-    s = reset(jax.random.split(k_env, b), jax.random.split(k_agent, b), scenes, map_params)
+    s = shard(reset(shard(jax.random.split(k_env, b)), shard(jax.random.split(k_agent, b)),
+                    scenes, map_params))
     first_x = getattr(s.reward_state.inner, "prev_x", None)
 
     def window(s, _):
-      s, sample, outs = nav_lib.run_window(agent, nav, nav_params, s, map_params,
+      s, sample, outs = nav_lib.run_window(agent, nav, nav_params, shard(s), map_params,
                                            _record)
-      return s, (sample, outs)
+      return shard(s), shard((sample, outs))
 
     s, (g, outs) = jax.lax.scan(window, s, None, length=W)
-    outs = jax.tree.map(_to_time_major, outs)          # [T, B, ...]
+    g = shard(g, axis=1)                                 # [W, B, ...]
+    outs = shard(jax.tree.map(_to_time_major, outs), axis=1)   # [T, B, ...]
     final_obs = jax.vmap(rollout.observation)(s)
     v_local = jax.vmap(lambda ns, o: nav_lib.local_value(nav, nav_params, ns, o))(s.policy,
                                                                                  final_obs)
@@ -211,16 +223,26 @@ def make_collect(parts: Parts, pool, seed: int):
   return collect
 
 
-def make_iteration(parts: Parts, pool, seed: int):
+def make_iteration(parts: Parts, pool, seed: int, mesh=None):
   """iteration(state, step) -> (state, loss, params finite, metrics): one PPO iteration
   (module docstring), jitted with the state donated.
 
   state = {'step', 'global', 'global_opt', 'local', 'local_opt', 'reward', 'reward_opt'}.
+
+  mesh: a 'data' mesh (`jaxplore.parallel`; None: jax's default device). The envs, their
+  rollout and each PPO minibatch are sharded over its devices, the state and the outputs
+  replicated: XLA averages the gradients across devices. The same samples make the same
+  minibatches on any device count, so the numbers agree within float tolerance (exactly
+  on one device).
   """
   nav = parts.nav
   b, T, W = parts.num_envs, parts.episode_length, parts.windows
+  if mesh is not None:
+    parallel.check_batch(b, mesh, "num_envs")
+    pool = parallel.replicate(pool, mesh)
   tx_l, tx_g = ppo.make_optimizer(parts.local_ppo), ppo.make_optimizer(parts.global_ppo)
-  collect = make_collect(parts, pool, seed)
+  collect = make_collect(parts, pool, seed, mesh)
+  shard = functools.partial(parallel.constrain, mesh=mesh)
 
   def iteration(state, step):
     c = collect(state, step)
@@ -241,17 +263,20 @@ def make_iteration(parts: Parts, pool, seed: int):
                                parts.global_ppo.gamma, parts.global_ppo.gae_lambda,
                                truncation_values=jnp.broadcast_to(v_global, (W, b)))
 
-    local_batch = ppo.flatten_rollout(ppo.Batch(
+    # [T, B] and [W, B] batches as collected: ppo_update's minibatch j is the row j of the
+    # flattened batch, without a reshape that would move the B-sharded samples.
+    local_batch = ppo.Batch(
         obs=outs["obs"], action=outs["action"], logp=outs["logp"], value=outs["value"],
-        advantage=adv_l, returns=ret_l))
+        advantage=adv_l, returns=ret_l)
     local, local_opt, m_l = ppo.ppo_update(state["local"], state["local_opt"], local_batch,
-                                           k_local, nav.local_graph, parts.local_ppo, tx_l)
-    global_batch = ppo.flatten_rollout(ppo.Batch(
+                                           k_local, nav.local_graph, parts.local_ppo, tx_l,
+                                           constrain=shard)
+    global_batch = ppo.Batch(
         obs=g["obs"], action=g["action"], logp=g["logp"], value=g["value"],
-        advantage=adv_g, returns=ret_g))
+        advantage=adv_g, returns=ret_g)
     glob, global_opt, m_g = ppo.ppo_update(state["global"], state["global_opt"],
                                            global_batch, k_global, nav.global_graph,
-                                           parts.global_ppo, tx_g)
+                                           parts.global_ppo, tx_g, constrain=shard)
     new = dict(state, step=state["step"] + 1, local=local, local_opt=local_opt,
                **{"global": glob}, global_opt=global_opt)
     metrics = {f"local/{k}": v for k, v in m_l.items()}
@@ -275,7 +300,10 @@ def make_iteration(parts: Parts, pool, seed: int):
                                 jax.tree.leaves((local, glob))]))
     return new, loss, finite, metrics
 
-  return jax.jit(iteration, donate_argnums=0)
+  if mesh is None:
+    return jax.jit(iteration, donate_argnums=0)
+  rep = parallel.replicated(mesh)
+  return jax.jit(iteration, donate_argnums=0, in_shardings=(rep, rep), out_shardings=rep)
 
 
 def init_state(parts: Parts, params: dict, seed: int) -> dict:
@@ -305,8 +333,10 @@ def train(config: ml_collections.ConfigDict, workdir: str, progress: bool = True
   """
   ckpt_lib.check_writable(workdir)
   parts, params = build(config)
+  mesh = parallel.make_mesh()   # every device (of every process): the envs are sharded
+  parallel.check_batch(parts.num_envs, mesh, "num_envs")
   pool = scene_pool(config.family, config.num_scenes)
-  iteration = make_iteration(parts, pool, config.seed)
+  iteration = make_iteration(parts, pool, config.seed, mesh)
   frames = parts.num_envs * parts.episode_length
   total = max(1, -(-int(config.total_frames) // frames))
 
@@ -324,6 +354,7 @@ def train(config: ml_collections.ConfigDict, workdir: str, progress: bool = True
       step_of=lambda s: int(s["step"]), sidecar=lambda s: sidecar(config, parts),
       models=model_configs, max_seconds=float(config.get("max_seconds", 0.0)),
       max_to_keep=config.max_to_keep, tensorboard=config.tensorboard, progress=progress,
+      shardings=lambda s: parallel.replicated(mesh),
       advice="lower ppo_global.learning_rate / ppo_local.learning_rate or "
              "ppo_*.max_grad_norm"))
   summary["frames_per_iteration"] = frames
