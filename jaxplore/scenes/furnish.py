@@ -10,11 +10,13 @@ navigable for a 0.18 m-radius robot:
     within a placement group (a table and its chairs, a bed and its nightstands) a gap is
     either narrow (<= NARROW_MAX) or walkable;
   * objects keep WALK_GAP from a doorway's jambs (floorplan.DOOR_CLEAR_SIDE).
-Together these mean no two obstacles leave a gap in (NARROW_MAX, WALK_GAP): a slot the
-robot (0.36 m wide) could be pushed into with its bumper squeezed between two pieces. Driven
-into gaps of 0.26-0.34 m, the soft MJX contacts let it sink 2-8 cm into both sides and stay
-wedged there; gaps up to 0.26 m it never entered (measured: 1,000 drives into such gaps,
-issue 17), so NARROW_MAX keeps a 6 cm margin below that.
+Together these mean no two obstacles leave an open gap in (NARROW_MAX, WALK_GAP): a slot
+the robot (0.36 m wide) could be pushed into with its bumper squeezed between two pieces,
+where the opposite contacts cancel and nothing pushes it out (sim/mjcf.py). Measured on 384
+drives into gaps of 0.22-0.36 m between large-family obstacles (generator version 1, issue
+17): gaps of 0.26-0.34 m let the robot in, 2.1-8.1 cm deep into both sides; narrower ones it
+never entered (at most 0.8 mm in); 0.34-0.36 m squeeze it by under 1 cm. NARROW_MAX keeps
+6 cm below the first gap it entered.
 """
 from __future__ import annotations
 

@@ -243,6 +243,9 @@ def generate_scene(family: types.Family, split: types.Split, index: int) -> type
 def generate_batch(family: types.Family, split: types.Split,
                    indices: Iterable[int]) -> types.Scene:
   """Apartments of one family stacked with a leading batch axis [B, ...] (numpy)."""
+  indices = list(indices)
+  for i in indices:  # before int(): True must be refused, not read as scene 1
+    splits.check_index(family, split, i)
   return types.stack_scenes([generate_scene(family, split, int(i)) for i in indices])
 
 

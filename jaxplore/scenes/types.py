@@ -5,6 +5,11 @@ Every apartment of a family has the same array shapes (DESIGN.md decision 1), so
 Unused slots are *parked*: moved far below the floor (z = PARK_Z) with zero size, category 0
 and instance 0, so they are never hit by a ray and never touch the robot.
 
+Gap contract: no two obstacle rectangles leave an open gap of 0.2-0.5 m (furnish.NARROW_MAX
+to furnish.WALK_GAP) between them. The robot (0.36 m wide) pushed into such a slot sinks
+2-8 cm into both sides and stays wedged (sim/mjcf.py); the simulator's bound of 1 cm on
+footprint penetration (sim/fuzz.py) holds only for scenes that keep it, hand-made ones too.
+
 Coordinates: world frame, metres; x, y horizontal, z up; yaw in radians, counter-clockwise
 about +z from +x. The apartment lies in [0, grid_size * cell_size]² (the ground-truth grid's
 extent); the floor is the plane z = 0 and the ceiling z = ceiling_height.

@@ -13,10 +13,15 @@ walls and getting stuck happen physically. The action rule:
   * called outside jit with a concrete action (`env.step(state, 1.7)`), a non-integer dtype
     (float, bool, complex) is refused with a TypeError: it is a caller's bug;
   * inside jit/vmap a non-integer dtype cannot raise, so it is a flagged no-op by rule, whatever
-    its value (1.0 included) — never silently remapped to a motion. Under `jax.jit` with x64 off,
-    JAX itself narrows an int64 argument to int32 at the jit boundary before this rule sees it
-    (it warns); pass int32 actions to jitted steps.
+    its value (1.0 included) — never silently remapped to a motion. One case is out of reach:
+    under `jax.jit` with x64 off, JAX itself narrows an int64 argument to int32 at the jit
+    boundary, silently (2**33 becomes 0), before this rule sees it; pass int32 actions to
+    jitted steps (policies do), or step outside jit where the value is judged first.
   * an action that is not a scalar raises ValueError (shapes are static, so in jit too).
+
+Contacts: no action ends with the footprint (a disc of robot_radius) more than 1 cm inside
+an obstacle, in scenes that keep the gap contract (scenes/types.py); `sim/fuzz.py` checks it on
+every step (tests/sim/test_fuzz.py on CPU, scripts/fuzz_sim.py for the long run).
 
 Collisions: `collided` means the commanded motion was blocked — the executed motion fell short
 of the commanded one by more than `EnvConfig.blocked_tolerance_m` along the commanded direction,
@@ -209,9 +214,10 @@ def obstacle_edges(scene: types.Scene):
   """Every obstacle rectangle's 4 sides as capsule axes: (start [4NO, 2], end [4NO, 2], r [4NO]).
 
   A side is a capsule of radius r whose axis is inset by r from the rectangle's boundary, so
-  its surface is the side itself (corners rounded by r, see EDGE_RADIUS). MJX collides a sphere with a capsule
-  analytically; its sphere-box path goes through a generic convex routine that we measured
-  missing corner contacts (the bumper sank 6.5 cm into furniture corners), so edges it is.
+  its surface is the side itself (corners rounded by r, see EDGE_RADIUS). MJX collides a
+  sphere with a capsule analytically; its sphere-box path goes through a generic convex
+  routine that we measured missing corner contacts (the bumper sank 6.5 cm into furniture
+  corners), so edges it is.
   """
   half = scene.obstacle_half
   r = jnp.minimum(EDGE_RADIUS, jnp.min(half, axis=-1))                  # [NO]

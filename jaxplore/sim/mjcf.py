@@ -27,9 +27,15 @@ from jaxplore.scenes import types
 
 OBSTACLE_HALF_HEIGHT = 1.0  # collision prisms span z in [0, 2] m
 CONTACT_MARGIN = 0.0  # m
-# Contacts are stiff for the 50 ms step (refsafe off lets solref go below 2 x timestep): the
-# servo pushing at full speed into a wall then sinks the bumper by about 2 mm and no oscillation
-# builds up, where MuJoCo's safe default (timeconst 0.1 s) let it sink 12 cm (measured).
+# Contacts are stiff for the 50 ms step (refsafe off lets solref go below 2 x timestep), where
+# MuJoCo's safe default (timeconst 0.1 s) let the bumper sink 12 cm (measured). A contact acts
+# only from the step after it is detected, so a drive substep can still end inside: pressing
+# into a wall at the saturated servo command, single substeps end up to 6.6 cm in, and the
+# settle substeps (env._drive) push the base out, so every action ends outside the wall (5 mm
+# off it; measured, issue 17). What they cannot undo is a squeeze: between two obstacles closer
+# than the robot's width the opposite contacts cancel and it stays 2-8 cm inside both, which is
+# why apartments leave no such gaps (scenes/furnish.py) and the fuzz (sim/fuzz.py) checks
+# every action's end state.
 
 
 def _robot_body(radius: float, bumper_height: float, camera_height: float, fovy_deg: float,

@@ -321,3 +321,5 @@ def test_render_checks_pose_and_budget_and_blanks_nan_poses():
 def test_scene_index_must_be_an_int(index):
   with pytest.raises(TypeError, match="scene index must be an int"):
     generate.generate_scene("small", "train", index)
+  with pytest.raises(TypeError, match="scene index must be an int"):
+    generate.generate_batch("small", "train", [0, index])
