@@ -9,6 +9,9 @@
 #            TRAIN_SECONDS (compile included), then their workdirs packed
 #                                                           -> $OUT/navigators.tar.aa, ...
 #            (cat them | tar -x: runs/nav-<reward>/)
+#   eval     Table 1: the trained navigators (runs/nav-*, or carried runs/navigators.tar.*)
+#            and the baselines (AGENTS) on small/val and large/test, EVAL_EPISODES x
+#            EVAL_STEPS, one process each                   -> $OUT/table1.csv, eval.tar
 #   Logs: $OUT/logs.tar. Run from the checkout's root on the device machine:
 #     OUT=$OUT JAXPLORE_COMMIT=<commit> bash scripts/gpu_navigator.sh
 #   A CPU smoke run (minutes):
@@ -19,6 +22,9 @@ command -v jaxplore > /dev/null || { jaxplore() { python3 -m jaxplore.cli "$@"; 
 : "${OUT:?set OUT to a results folder}"
 mkdir -p "$OUT"
 STAGES=${STAGES:-"planner bench train"}
+EVAL_EPISODES=${EVAL_EPISODES:-8}
+EVAL_STEPS=${EVAL_STEPS:-1000}
+AGENTS=${AGENTS:-"frontier random scripted"}
 BENCH_BATCH=${BENCH_BATCH:-512}
 BENCH_STEPS=${BENCH_STEPS:-100}
 PLANNER_BATCH=${PLANNER_BATCH:-1,64,1024}
@@ -57,6 +63,34 @@ for stage in $STAGES; do
       for p in "${pids[@]}"; do wait "$p"; done
       # At most 8 files of <= 16 MB come back: one tar, split.
       tar -cf - runs/nav-* | split -b 15M - "$OUT/navigators.tar." ;;
+    eval)
+      # Table 1: every trained navigator (runs/nav-*) and the baselines, small/val and
+      # large/test, one process each (they share the GPU), rows to $OUT/table1.csv.
+      [ -f runs/navigators.tar.aa ] && cat runs/navigators.tar.* | tar -x
+      agents="$(ls -d runs/nav-* 2>/dev/null) $AGENTS"
+      n=$(( $(echo $agents | wc -w) * 2 ))
+      frac=$(python3 -c "print(round(0.9 / $n, 3))")
+      pids=()
+      for a in $agents; do
+        for fs in small:val large:test; do
+          name=$(basename "$a")-${fs%%:*}
+          XLA_PYTHON_CLIENT_MEM_FRACTION=$frac jaxplore evaluate navigator --checkpoint "$a" \
+            --family "${fs%%:*}" --split "${fs##*:}" --episodes "$EVAL_EPISODES" \
+            --steps "$EVAL_STEPS" --out "runs/eval/$name" --csv "runs/eval/$name.csv" \
+            > "$OUT/eval-$name.log" 2>&1 &
+          pids+=($!)
+        done
+      done
+      for p in "${pids[@]}"; do wait "$p"; done
+      python3 - "$OUT/table1.csv" runs/eval/*.csv <<'PY'
+import csv, sys
+rows = [r for path in sys.argv[2:] for r in csv.DictReader(open(path))]
+if rows:
+  keys = list(dict.fromkeys(k for r in rows for k in r))
+  with open(sys.argv[1], "w", newline="") as f:
+    w = csv.DictWriter(f, fieldnames=keys); w.writeheader(); w.writerows(rows)
+PY
+      tar -cf "$OUT/eval.tar" runs/eval ;;
     *) echo "unknown stage $stage" >&2; exit 2 ;;
   esac
 done

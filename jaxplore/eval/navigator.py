@@ -87,9 +87,9 @@ def resolve_agent(choice: str, env, pipeline: pipelines.Pipeline, family: str,
   if choice in ("frontier", "random"):
     return baseline_navigator(choice, m), {}, f"{choice} goals + planner"
   nav, params, side = nav_lib.load_navigator(choice)
-  if nav.map_size != m:
-    raise ValueError(f"{choice}: the navigator was trained on {nav.map_size}-cell maps, "
-                     f"the {family} family maps at {m} cells (--family)")
+  # The policies see G x G inputs pooled from any map size, so a navigator trained on one
+  # family's maps runs on another's (the paper: trained on Gibson, evaluated on MP3D).
+  nav = dataclasses.replace(nav, map_size=m)
   return nav, params, f"navigator {choice} ({side.get('reward', '?')})"
 
 
