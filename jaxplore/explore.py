@@ -14,9 +14,13 @@ Speaking: after each chunk the speaker policy (`--speaker`, `speaker.parse_speak
 device over the chunk's recorded speaker inputs (`speaker.speak_over`, its state carried
 from chunk to chunk, so the decisions are those of one per-step pass); the views it chose go
 through CLIP + the captioner in fixed-size batches (`caption.live.LiveCaptioner`) and each
-caption is printed as it is spoken. At the end the episode's Cov / Div / Loq / CLIP-S / ED-S
-(`eval.episode`) enter episode.json and the report, with the map of where each caption was
-said and the episode's MP4.
+caption is printed as it is spoken. The verified speaker (the default, `speaker.verified`)
+drafts first: the views it proposes in the chunk are captioned in one batched call, their
+nouns and CLIP-S computed, and its check (`speaker.verify_over`, on device, the caption
+memory carried from chunk to chunk) speaks the drafts that are grounded in their view, name a
+landmark not yet said and reach its CLIP-S; only those are printed and reported. At the end
+the episode's Cov / Div / Loq / CLIP-S / ED-S (`eval.episode`) enter episode.json and the
+report, with the map of where each caption was said and the episode's MP4.
 """
 from __future__ import annotations
 
@@ -42,12 +46,14 @@ from jaxplore.sim.env import EnvConfig, LocoBotEnv, NoiseConfig
 
 
 # --speaker auto: the best speaker by ED-S per family in benchmarks/results/table34.csv
-# (scripted explorer, 8 episodes x 500 steps, the shipped CPU captioner): small/val
-# D >= 1.0 m (ED-S 0.549); large/test A >= 5.0, the paper's A mapped onto the shipped CLIP's
-# activations of those episodes (-0.0297; ED-S 0.205). The activation threshold belongs to
+# (scripted explorer, 8 episodes x 500 steps, the shipped CPU captioner): the verified
+# speaker with its family preset (speaker.verified.PRESETS) on both families; the table's
+# rows say by how much it beats the threshold policies. Its CLIP-S threshold belongs to
 # weights/captioner's CLIP: with another captioner, choose --speaker explicitly.
-DEFAULT_SPEAKERS = {"small": "depth:1.0", "large": "activation:-0.0297"}
-FALLBACK_SPEAKER = "depth:1.0"   # auto without a CLIP (no captioner): no activation to read
+DEFAULT_SPEAKERS = {"small": "verified", "large": "verified"}
+# auto without a captioner: no drafts to check, no CLIP; the best threshold policy on small
+# apartments that reads no CLIP (table34.csv: D >= 1.0 m).
+FALLBACK_SPEAKER = "depth:1.0"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -142,13 +148,44 @@ def explore(cfg: ExploreConfig) -> dict:
   if speaker.needs_activation and captioner is None:
     raise ValueError(f"--speaker={cfg.speaker} reads our CLIP's activation: it needs the "
                      "captioner's CLIP (--captioner-checkpoint auto or a workdir)")
+  drafting = getattr(speaker, "needs_draft", False)
+  if drafting and captioner is None:
+    raise ValueError(f"--speaker={cfg.speaker} checks drafted captions before it speaks: it "
+                     "needs the captioner (--captioner-checkpoint auto or a workdir)")
   image_size = captioner.image_size if captioner is not None else 64
   run = jax.jit(functools.partial(rollout.rollout, agent, steps=cfg.chunk,
                                   record=_speaker_record(image_size)), donate_argnums=0)
   speak = jax.jit(lambda st, x, k: speaker_lib.speak_over(speaker, x, k, st))
+  verify = (jax.jit(lambda st, x, d: speaker_lib.verify_over(speaker, x, d, st))
+            if drafting else None)
   sp_state, sp_key = speaker.init(), jax.random.fold_in(key, 7)
   inst_cat = np.asarray(scene.instance_category)
   captions, embeddings = [], []
+  drafted = [0]
+
+  def check(inputs, o: dict, idx: np.ndarray) -> tuple[np.ndarray, list[str], np.ndarray]:
+    """The verified speaker's drafts of the proposed chunk steps `idx`, checked in step order
+    (the memory in sp_state): (spoken step indices, their captions, their embeddings)."""
+    nonlocal sp_state
+    from jaxplore.eval import nouns as nouns_lib
+    landmarks: list = [None] * cfg.chunk
+    clip_s = np.zeros(cfg.chunk, np.float32)
+    texts, emb = [""] * cfg.chunk, None
+    if len(idx):
+      feats = captioner.encode(o["frame"][idx])
+      emb = np.zeros((cfg.chunk,) + feats.embedding.shape[1:], np.float32)
+      emb[idx] = feats.embedding
+      drafts = captioner.captions(feats.grid)
+      scores = captioner.clip_s(feats.embedding, drafts)
+      distinct = sorted(set(drafts))
+      tagged = dict(zip(distinct, (n.landmarks for n in nouns_lib.nouns_batch(distinct))))
+      for j, text, sc in zip(idx, drafts, scores):
+        landmarks[j], clip_s[j], texts[j] = tagged[text], sc, text
+      drafted[0] += len(idx)
+    spoke, sp_state = verify(sp_state, inputs, jax.tree.map(
+        jnp.asarray, speaker_lib.drafts_from(landmarks, clip_s)))
+    said = np.flatnonzero(np.asarray(spoke))
+    return said, [texts[j] for j in said], (None if emb is None else emb[said])
 
   def say(i: int, o: dict) -> None:
     """Runs the speaker over chunk i's steps and captions the views it chose."""
@@ -160,13 +197,19 @@ def explore(cfg: ExploreConfig) -> dict:
     spoke, sp_state = speak(sp_state, inputs, jax.random.fold_in(sp_key, i))
     steps = i * cfg.chunk + np.arange(1, cfg.chunk + 1)
     idx = np.flatnonzero(np.asarray(spoke) & (steps <= cfg.steps))
-    if captioner is None or len(idx) == 0:
+    if drafting:            # spoke = the proposals; the check decides what is said
+      idx, texts, emb = check(inputs, o, idx)
+      if len(idx):
+        embeddings.append(emb)
+    elif captioner is None or len(idx) == 0:
       captions.extend(dict(step=int(steps[j]), caption="", pose=o["pose"][j].tolist(),
                            rgb=o["rgb"][j]) for j in idx)
       return
-    feats = captioner.encode(o["frame"][idx])
-    embeddings.append(feats.embedding)
-    for j, text in zip(idx, captioner.captions(feats.grid)):
+    else:
+      feats = captioner.encode(o["frame"][idx])
+      embeddings.append(feats.embedding)
+      texts = captioner.captions(feats.grid)
+    for j, text in zip(idx, texts):
       captions.append(dict(step=int(steps[j]), caption=text, pose=o["pose"][j].tolist(),
                            rgb=o["rgb"][j], relevant=episodes_eval.relevant_names(
                                o["visible_fraction"][j], inst_cat)))
@@ -232,7 +275,7 @@ def explore(cfg: ExploreConfig) -> dict:
       wall_seconds=round(wall, 2), compile_and_first_chunk_seconds=round(compile_s, 2),
       device=jax.devices()[0].device_kind,
       captioner=captioner_path or "none (no captioner weights)",
-      speaker=speaker.spec, **description,
+      speaker=speaker.spec, drafts_captioned=drafted[0] if drafting else None, **description,
       captions=[{k: v for k, v in c.items() if k != "rgb"} for c in captions])
   from jaxplore.report.episode import mapping_section, write_report
   os.makedirs(out, exist_ok=True)

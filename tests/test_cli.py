@@ -11,12 +11,21 @@ def test_explore_writes_report(tmp_path, capsys):
   assert cli.main(["explore", "--steps", "25", "--frame-every", "10", "--out", str(out)]) == 0
   printed = capsys.readouterr()
   summary = json.loads((out / "episode.json").read_text())
-  # weights/captioner/ ships with the repo, so the default speaker (--speaker auto: depth:1.0
-  # on small apartments) captions the views it chooses; each caption is printed as it is
-  # spoken and shown in the report.
+  # weights/captioner/ ships with the repo, so the default speaker (--speaker auto: the
+  # verified speaker with the small preset) drafts captions of the views it proposes and
+  # speaks those that pass its check; each spoken caption is printed and shown in the report.
+  from jaxplore import speaker
   steps = [c["step"] for c in summary["captions"]]
-  assert summary["speaker"] == "depth:1.0" and steps == sorted(steps) and steps
+  assert summary["speaker"] == speaker.parse_speaker("verified", "small").spec
+  assert steps == sorted(steps) and steps and len(set(steps)) == len(steps)
   assert all(1 <= s <= 25 for s in steps) and summary["captions_spoken"] == len(steps)
+  assert len(steps) <= summary["drafts_captioned"] <= 25
+  said: set[str] = set()
+  for c in summary["captions"]:            # each spoken caption names a landmark not yet said
+    assert set(c["nouns"]) - said and c["clip_s"] >= speaker.PRESETS["small"]["min_clip_s"]
+    said |= set(c["nouns"])
+  assert not summary["landmarks_named_not_present"] or speaker.PRESETS["small"][
+      "max_ungrounded"] > 0
   html = (out / "report.html").read_text()
   for c in summary["captions"]:
     assert c["caption"].strip() and c["caption"] in html

@@ -24,6 +24,11 @@ Pipeline (one call; DESIGN.md "evaluation loop"):
      captioner once (fixed-size batches of `caption_batch`, greedy or `--beam K`): decoding
      is deterministic, so a view two speakers select gets one caption. Nouns by spaCy
      (`eval.nouns`), CLIP-S with our CLIP (w = 2.5).
+     A speaker that checks its drafts (`needs_draft`: `speaker.Verified`) selects in step 2
+     the views it proposes; their captions are its drafts, and its check
+     (`speaker.verify_over`, on device, in step order, with the caption memory) decides which
+     of them it speaks. Only the spoken ones are its captions (Loq counts them); the drafts
+     it declined cost decoding only (the table's `drafts/ep`).
   4. Metrics per speaker and episode (`eval.episode.episode_metrics`: Loq, Cov, Div, CLIP-S,
      IoU(N, O), %AS, ED-S) and the dataset row (their means over episodes). O = the
      apartment's object categories and room types; %AS = the ground-truth area seen
@@ -32,8 +37,12 @@ Pipeline (one call; DESIGN.md "evaluation loop"):
 
 Writes into `out`: episode_XXX.json per episode (every caption of every speaker with its
 step, view index, text, nouns, relevant categories, CLIP-S and pose; the episode's metrics
-per speaker), views_XXX.npz (the captioned views, uint8 [V, S, S, 3], and their steps: a
-caption's `view` indexes it), table.txt (the printed table) and result.json. `--csv` appends
+per speaker), views_XXX.npz (the captioned views, uint8 [V, S, S, 3], their steps, captions
+and CLIP-S: a caption's `view` indexes it), inputs_XXX.npz (every step's speaker inputs: mean
+depth, visible fractions, room, activation, with the instances' categories), table.txt (the
+printed table) and result.json. `rescore(out, specs)` scores other speakers on a finished
+run without the rollout (any speaker whose views the run captioned: all of them after
+`always`). `--csv` appends
 the table's rows (`bench.common.finish`: date, commit, command); `--throughput-csv` appends
 one row of timings (episodes/s, captions/s; compilation apart).
 """
@@ -51,6 +60,7 @@ import jax.numpy as jnp
 import numpy as np
 from tqdm.auto import tqdm
 
+from jaxplore import parallel
 from jaxplore import speaker as speaker_lib
 from jaxplore.caption import live
 from jaxplore.eval import episode as episode_lib
@@ -59,9 +69,11 @@ from jaxplore.scenes import catalog, generate, types
 from jaxplore.sim.camera import CameraConfig
 from jaxplore.sim.env import EnvConfig, LocoBotEnv, NoiseConfig
 
-# The better speaker's row of the table (speaker.policies.Novelty, defaults: speak when the
-# view shows a nameable category or room type the episode's captions have not named yet).
-BETTER_SPEAKER = "novelty"
+# The better speaker's row of the table, the goal check's (speaker.verified.Verified with the
+# family's preset: speak the drafted captions that are grounded in their view, name a landmark
+# not yet said and reach the preset's CLIP-S). The novelty row (speaker.policies.Novelty,
+# which guesses the caption from the view) stays in the table as the earlier attempt.
+BETTER_SPEAKER = "verified"
 
 
 # ----------------------------------------------------------------------------------- agents
@@ -90,8 +102,9 @@ def make_agent(name: str, env, **kwargs) -> rollout.Agent:
 
 def table_speakers(family: str) -> list[str]:
   """The rows of Table 3 (small) / 4 (large): always, three depth, three objects and three
-  activation thresholds (the paper's, `speaker.paper_specs`), and the better speaker."""
-  return speaker_lib.paper_specs(family) + [BETTER_SPEAKER]
+  activation thresholds (the paper's, `speaker.paper_specs`), novelty and the better
+  speaker."""
+  return speaker_lib.paper_specs(family) + ["novelty", BETTER_SPEAKER]
 
 
 # ----------------------------------------------------------------------------------- config
@@ -186,7 +199,8 @@ def record_views(image_size: int) -> rollout.Record:
 
 
 def run_rollouts(agent: rollout.Agent, scenes, keys: jax.Array, steps: int, chunk: int,
-                 image_size: int, params: Any = None, progress: bool = True) -> dict:
+                 image_size: int, params: Any = None, progress: bool = True,
+                 mesh=None) -> dict:
   """Rolls out B episodes; returns their recorded steps on the host.
 
   Args:
@@ -196,6 +210,8 @@ def run_rollouts(agent: rollout.Agent, scenes, keys: jax.Array, steps: int, chun
     steps, chunk: T and the steps per compiled scan (the last chunk's extra steps dropped).
     image_size: the CLIP's input side.
     params: the agent's mapping parameters (None without a map).
+    mesh: a 'data' mesh (`jaxplore.parallel`, B a multiple of its devices): the episodes
+      are sharded over it, each device rolling out its own; None: the default device.
 
   Returns:
     {record_views' keys: numpy [B, T, ...], 'compile_s': the rollout chunk's compilation,
@@ -203,6 +219,10 @@ def run_rollouts(agent: rollout.Agent, scenes, keys: jax.Array, steps: int, chun
   """
   t0 = time.perf_counter()
   k_reset, k_run = jax.vmap(jax.random.split, out_axes=1)(keys)
+  if mesh is not None:   # the rollout's state follows its inputs' batch sharding
+    k_reset, k_run, scenes = parallel.shard_batch((k_reset, k_run, scenes), mesh,
+                                                  setting="episodes")
+    params = None if params is None else parallel.replicate(params, mesh)
   state = jax.jit(rollout.batched(functools.partial(rollout.reset, agent), shared=(3,)))(
       k_reset, k_run, scenes, params)
   run = jax.jit(rollout.batched(functools.partial(rollout.rollout, agent, steps=chunk,
@@ -216,7 +236,7 @@ def run_rollouts(agent: rollout.Agent, scenes, keys: jax.Array, steps: int, chun
   for _ in tqdm(range(-(-steps // chunk)), desc="rollout", unit="chunk", leave=False,
                 disable=not progress):
     state, o = run(state, params)
-    outs.append(jax.device_get(o))
+    outs.append(parallel.to_host(o))
   rollout_s = time.perf_counter() - t1
   res = {k: np.concatenate([o[k] for o in outs], axis=1)[:, :steps] for k in outs[0]}
   res.update(compile_s=compile_s, rollout_s=rollout_s)
@@ -291,6 +311,75 @@ def relevant_names(visible_fraction: np.ndarray, instance_category: np.ndarray,
   return sorted({catalog.CATEGORY_NAMES[int(c)] for c in cat[keep]})
 
 
+# ----------------------------------------------------------------------- drafts and checks
+def draft_inputs(proposed: np.ndarray, view_of: np.ndarray, landmarks: Sequence[Sequence[str]],
+                 clip_s: np.ndarray) -> speaker_lib.Draft:
+  """The drafts [B, T] a draft-checking speaker's check reads, from the captioned views.
+
+  Args:
+    proposed: bool [B, T] the views the speaker proposed (its stage 1).
+    view_of: int [B, T] index of each step's view among the captioned ones, -1 uncaptioned.
+    landmarks: V captions' landmark names (`eval.nouns.CaptionNouns.landmarks`).
+    clip_s: float [V] their CLIP-S.
+
+  Raises:
+    ValueError: a proposed view that was not captioned (no draft to check).
+  """
+  proposed = np.asarray(proposed, bool)
+  missing = proposed & (view_of < 0)
+  if missing.any():
+    b, t = np.argwhere(missing)[0]
+    raise ValueError(f"episode {b} step {t + 1}: proposed but not captioned ({int(missing.sum())}"
+                     " such views): the run must caption every view the speaker proposes")
+  per_view = speaker_lib.drafts_from(list(landmarks), np.asarray(clip_s, np.float32))
+  idx = np.maximum(view_of, 0)
+  pick = lambda x: np.asarray(x)[idx] if len(landmarks) else np.zeros(  # noqa: E731
+      view_of.shape + np.asarray(x).shape[1:], np.asarray(x).dtype)
+  valid = proposed & (view_of >= 0)
+  return speaker_lib.Draft(objects=pick(per_view.objects) & valid[..., None],
+                           rooms=pick(per_view.rooms) & valid[..., None],
+                           clip_s=np.where(valid, pick(per_view.clip_s), 0.0).astype(np.float32),
+                           valid=valid)
+
+
+def compile_verify(sp: speaker_lib.Verified, inputs: speaker_lib.SpeakerInput,
+                   drafts: speaker_lib.Draft):
+  """The compiled `(inputs [B, T, ...], drafts [B, T, ...]) -> spoke bool [B, T]` of a
+  draft-checking speaker's check (`verify_over`, vmapped over episodes)."""
+  fn = jax.jit(jax.vmap(lambda x, d: speaker_lib.verify_over(sp, x, d)[0]))
+  return fn.lower(inputs, jax.tree.map(jnp.asarray, drafts)).compile()
+
+
+def _episode_speaker(steps: int, spoke: np.ndarray, view_of: np.ndarray, first: int,
+                     texts: Sequence[str], nouns: Sequence[Sequence[str]], scores: np.ndarray,
+                     visible_fraction: np.ndarray, instance_category: np.ndarray,
+                     pose: np.ndarray | None, land: dict, share: float
+                     ) -> tuple[dict, list[dict]]:
+  """One speaker's metrics and caption rows on one episode.
+
+  Args:
+    spoke: bool [T] where it spoke; view_of: int [T] (index into texts / nouns / scores);
+    first: the episode's first view index (rows' `view` is relative to the episode);
+    visible_fraction: [T, NI]; pose: [T, 3] or None; land: `scene_landmarks`'s dict;
+    share: %AS as a fraction.
+  """
+  caps, rows = [], []
+  for st in np.flatnonzero(spoke):
+    v = int(view_of[st])
+    rel = relevant_names(visible_fraction[st], instance_category)
+    caps.append(episode_lib.Caption(step=int(st) + 1, text=texts[v], nouns=list(nouns[v]),
+                                    relevant=rel, clip_s=float(scores[v])))
+    row = dict(step=int(st) + 1, view=v - first, text=texts[v], nouns=list(nouns[v]),
+               relevant=rel, clip_s=round(float(scores[v]), 4))
+    if pose is not None:
+      row["pose"] = [round(float(x), 4) for x in pose[st]]
+    rows.append(row)
+  m = episode_lib.episode_metrics(episode_lib.Episode(
+      steps=steps, captions=caps, objects=land["objects"], rooms=land["rooms"],
+      area_seen=share))
+  return m, rows
+
+
 # ---------------------------------------------------------------------------------- the job
 def _resolve_speakers(specs: Sequence[str], family: str, activations: np.ndarray | None
                       ) -> list[tuple[str, speaker_lib.Speaker]]:
@@ -339,8 +428,10 @@ def evaluate_episodes(cfg: EpisodesEvalConfig, progress: bool = True,
   scenes_np = generate.generate_batch(cfg.family, cfg.split, indices)
   scenes = jax.tree.map(jnp.asarray, scenes_np)
   keys = jax.random.split(jax.random.PRNGKey(cfg.seed), cfg.episodes)
+  # Episodes over as many of this process's devices as share them equally.
   rec = run_rollouts(agent, scenes, keys, cfg.steps, cfg.chunk, captioner.image_size,
-                     progress=progress)
+                     progress=progress,
+                     mesh=parallel.mesh_for(cfg.episodes, jax.local_devices()))
   timing["rollout_compile_s"], timing["rollout_s"] = rec.pop("compile_s"), rec.pop("rollout_s")
   b, steps = rec["depth_mean"].shape
   inst_cat = np.asarray(scenes_np.instance_category)
@@ -364,6 +455,7 @@ def evaluate_episodes(cfg: EpisodesEvalConfig, progress: bool = True,
   timing["speakers_compile_s"] = time.perf_counter() - t
   t = time.perf_counter()
   keys = jax.random.split(jax.random.fold_in(jax.random.PRNGKey(cfg.seed), 1), b)
+  # For a draft-checking speaker these are its proposals; its check runs after captioning.
   spoke = {spec: np.asarray(fn(inputs, keys)) for (spec, _), fn in zip(resolved, compiled)}
   timing["speakers_s"] = time.perf_counter() - t
 
@@ -390,6 +482,18 @@ def evaluate_episodes(cfg: EpisodesEvalConfig, progress: bool = True,
   scores = captioner.clip_s(feats.embedding, texts)
   timing["clip_score_s"] = time.perf_counter() - t
 
+  # Draft-checking speakers: their proposals' captions are the drafts; the check speaks.
+  t = time.perf_counter()
+  drafted = {}
+  for spec, sp in resolved:
+    if getattr(sp, "needs_draft", False):
+      drafted[spec] = spoke[spec].sum(axis=1)
+      drafts = draft_inputs(spoke[spec], view_of, nouns, scores)
+      spoke[spec] = np.asarray(compile_verify(sp, inputs, drafts)(
+          inputs, jax.tree.map(jnp.asarray, drafts)))
+  timing["verify_s"] = time.perf_counter() - t
+  timing["speakers_s"] += timing["verify_s"]     # a speaker's time includes its check
+
   # Metrics per speaker and episode.
   t = time.perf_counter()
   docs, per_speaker = [], {spec: [] for spec in spoke}
@@ -405,23 +509,25 @@ def evaluate_episodes(cfg: EpisodesEvalConfig, progress: bool = True,
                objects=land["objects"], rooms=land["rooms"],
                views=f"views_{i:03d}.npz", speakers={})
     for spec, sp in resolved:
-      caps, rows = [], []
-      for st in np.flatnonzero(spoke[spec][i]):
-        v = int(view_of[i, st])
-        rel = relevant_names(rec["visible_fraction"][i, st], inst_cat[i])
-        caps.append(episode_lib.Caption(step=int(st) + 1, text=texts[v], nouns=list(nouns[v]),
-                                        relevant=rel, clip_s=float(scores[v])))
-        rows.append(dict(step=int(st) + 1, view=v - first, text=texts[v], nouns=list(nouns[v]),
-                         relevant=rel, clip_s=round(float(scores[v]), 4),
-                         pose=[round(float(x), 4) for x in rec["pose"][i, st]]))
-      m = episode_lib.episode_metrics(episode_lib.Episode(
-          steps=steps, captions=caps, objects=land["objects"], rooms=land["rooms"],
-          area_seen=share))
+      m, rows = _episode_speaker(steps, spoke[spec][i], view_of[i], first, texts, nouns, scores,
+                                 rec["visible_fraction"][i], inst_cat[i], rec["pose"][i],
+                                 land, share)
+      if spec in drafted:
+        m["drafts"] = int(drafted[spec][i])
       per_speaker[spec].append(m)
       doc["speakers"][spec] = dict(resolved=sp.spec, metrics=m, captions=rows)
     docs.append(doc)
-    np.savez_compressed(os.path.join(out, doc["views"]), frames=rec["frame"][i][union[i]],
-                        steps=np.flatnonzero(union[i]) + 1)
+    sel = union[i]
+    np.savez_compressed(os.path.join(out, doc["views"]), frames=rec["frame"][i][sel],
+                        steps=np.flatnonzero(sel) + 1,
+                        texts=np.asarray([texts[v] for v in view_of[i][sel]], dtype=str),
+                        clip_s=np.asarray(scores, np.float64)[view_of[i][sel]])
+    np.savez_compressed(os.path.join(out, f"inputs_{i:03d}.npz"),
+                        depth_mean=rec["depth_mean"][i], room=rec["room"][i],
+                        visible_fraction=rec["visible_fraction"][i].astype(np.float32),
+                        instance_category=inst_cat[i], pose=rec["pose"][i],
+                        activation=(np.zeros(steps, np.float32) if activation is None
+                                    else activation[i]))
     with open(os.path.join(out, f"episode_{i:03d}.json"), "w") as f:
       json.dump(doc, f)
   timing["metrics_s"] = time.perf_counter() - t
@@ -436,7 +542,7 @@ def evaluate_episodes(cfg: EpisodesEvalConfig, progress: bool = True,
         family=cfg.family, split=cfg.split, agent=cfg.agent, episodes=b, steps=steps,
         speaker=spec, resolved=sp.spec, **{k: d[k] for k in episode_lib.METRIC_KEYS},
         captions_per_episode=round(caps, 2), beam=cfg.beam, captioner=_short(captioner.workdir),
-        calibration=(_calibration_note(calibration, kind) if sp.needs_activation else ""),
+        calibration=_note(sp, calibration, kind, per_speaker[spec]),
         device=f"{device.platform}:{device.device_kind}", seed=cfg.seed, noise=cfg.noise,
         camera=f"{camera.rows}x{camera.width}"))
   steady = sum(timing[k] for k in ("rollout_s", "activation_s", "speakers_s", "clip_s",
@@ -450,7 +556,8 @@ def evaluate_episodes(cfg: EpisodesEvalConfig, progress: bool = True,
       captions_per_s=(len(texts) / (timing["clip_s"] + timing["decode_s"] + timing["nouns_s"]
                                     + timing["clip_score_s"]) if len(texts) else None))
   result = dict(rows=rows, episodes=docs, calibration=calibration, timing=timing, out=out,
-                config=dataclasses.asdict(cfg), encoder=kind)
+                config=dataclasses.asdict(cfg), encoder=kind,
+                drafts={spec: float(np.mean(d)) for spec, d in drafted.items()})
   result["table"] = format_table(result)
   with open(os.path.join(out, "table.txt"), "w") as f:
     f.write(result["table"] + "\n")
@@ -467,6 +574,19 @@ def _short(path: str) -> str:
   return path if rel.startswith(os.pardir) else rel
 
 
+def _note(sp: speaker_lib.Speaker, calibration: dict[float, float] | None, kind: str,
+          metrics: Sequence[dict]) -> str:
+  """The row's `calibration` column: where its thresholds come from, in words."""
+  if sp.needs_activation:
+    return _calibration_note(calibration, kind)
+  if getattr(sp, "needs_draft", False):
+    drafts = float(np.mean([m.get("drafts", 0) for m in metrics]))
+    return (f"drafts checked before speaking (speaker/verified.py): {drafts:.1f} views "
+            "proposed and captioned per episode; thresholds per family from the sweep on "
+            "small/val and large/val (speaker.verified.PRESETS)")
+  return ""
+
+
 def _calibration_note(calibration: dict[float, float] | None, kind: str) -> str:
   """Where the activation thresholds come from, in words, with their values."""
   if not calibration:
@@ -477,6 +597,167 @@ def _calibration_note(calibration: dict[float, float] | None, kind: str) -> str:
           "feature map projected by its attention pool")
   return ("calibrated on these episodes' activations by speaker.calibrate_activation (the "
           f"quantiles of the paper's Loq per A; activation = {what}): {pairs}")
+
+
+# ------------------------------------------------------------------------ re-scoring a run
+def load_run(out: str) -> dict:
+  """A finished run's recorded steps, captions and landmarks, for scoring other speakers.
+
+  Returns:
+    {'family', 'split', 'steps', 'episodes': B, 'inputs': `SpeakerInput` [B, T, ...],
+     'view_of': int [B, T] (-1 uncaptioned), 'texts', 'nouns' (landmark names), 'clip_s'
+     (float [V]), 'visible_fraction' [B, T, NI], 'instance_category' [B, NI],
+     'landmarks': B `scene_landmarks`-like dicts, 'share': B %AS fractions, 'activation'
+     [B, T] or None}.
+
+  Raises:
+    ValueError: a folder that holds no finished run (result.json, episode_XXX.json,
+      views_XXX.npz, inputs_XXX.npz).
+  """
+  path = os.path.join(out, "result.json")
+  if not os.path.isfile(path):
+    raise ValueError(f"{out}: no result.json; expected a `jaxplore evaluate episodes` folder")
+  with open(path) as f:
+    cfg = json.load(f)["config"]
+  docs, views, inps = [], [], []
+  for i in range(cfg["episodes"]):
+    names = [os.path.join(out, f"{k}_{i:03d}.{e}") for k, e in
+             (("episode", "json"), ("views", "npz"), ("inputs", "npz"))]
+    for n in names:
+      if not os.path.isfile(n):
+        raise ValueError(f"{out}: {os.path.basename(n)} is missing (runs written before "
+                         "inputs_XXX.npz existed cannot be re-scored)")
+    with open(names[0]) as f:
+      docs.append(json.load(f))
+    views.append(dict(np.load(names[1])))
+    inps.append(dict(np.load(names[2])))
+  b, steps = len(docs), int(docs[0]["steps"])
+  texts, scores = [], []
+  view_of = -np.ones((b, steps), np.int64)
+  for i, v in enumerate(views):
+    if "texts" not in v:
+      raise ValueError(f"{out}: views_{i:03d}.npz has no captions (an older run)")
+    view_of[i, np.asarray(v["steps"]) - 1] = len(texts) + np.arange(len(v["texts"]))
+    texts += [str(x) for x in v["texts"]]
+    scores.append(np.asarray(v["clip_s"], np.float64))
+  from jaxplore.eval import nouns as nouns_lib
+  distinct = sorted(set(texts))
+  tagged = dict(zip(distinct, (n.landmarks for n in nouns_lib.nouns_batch(distinct))))
+  inst_cat = np.stack([x["instance_category"] for x in inps])
+  rec = {k: np.stack([x[k] for x in inps]) for k in ("depth_mean", "visible_fraction", "room")}
+  act = np.stack([x["activation"] for x in inps]).astype(np.float32)
+  has_act = bool(np.any(act != 0))
+  return dict(family=cfg["family"], split=cfg["split"], steps=steps, episodes=b,
+              inputs=speaker_inputs(rec, inst_cat, act if has_act else None),
+              view_of=view_of, texts=texts, nouns=[tagged[x] for x in texts],
+              clip_s=np.concatenate(scores) if scores else np.zeros(0),
+              visible_fraction=rec["visible_fraction"], instance_category=inst_cat,
+              landmarks=[dict(objects=d["objects"], rooms=d["rooms"]) for d in docs],
+              share=[float(d["area_seen_fraction"]) for d in docs],
+              activation=act if has_act else None)
+
+
+def _score_run(run: dict, spoke: np.ndarray) -> list[dict]:
+  """Per-episode metrics of one speaker's decisions [B, T] on a loaded run."""
+  out = []
+  for i in range(run["episodes"]):
+    m, _ = _episode_speaker(run["steps"], spoke[i], run["view_of"][i], 0, run["texts"],
+                            run["nouns"], run["clip_s"], run["visible_fraction"][i],
+                            run["instance_category"][i], None, run["landmarks"][i],
+                            run["share"][i])
+    out.append(m)
+  return out
+
+
+def rescore(out: str | dict, specs: Sequence[str], seed: int = 0) -> list[dict]:
+  """Scores speakers on a finished run's recorded steps and captions (no rollout, no decoding).
+
+  Every view a speaker selects (a draft-checking speaker: proposes) must have been captioned
+  in the run (after `always`, all are).
+
+  Args:
+    out: the run folder (or `load_run`'s result, to score many spec lists on one load).
+    specs: speaker spec strings (the run's family presets; activation's relative forms
+      against the run's activations).
+
+  Returns:
+    one dict per spec: speaker, resolved, the dataset means of `episode.METRIC_KEYS`,
+    captions_per_episode, drafts_per_episode (draft-checking speakers; else None).
+  """
+  run = load_run(out) if isinstance(out, str) else out
+  rows = []
+  keys = jax.random.split(jax.random.fold_in(jax.random.PRNGKey(seed), 1), run["episodes"])
+  for spec in specs:
+    sp = speaker_lib.parse_speaker(spec, run["family"], activation_values=run["activation"])
+    spoke = np.asarray(compile_speaker(sp, run["inputs"])(run["inputs"], keys))
+    drafts = None
+    if getattr(sp, "needs_draft", False):
+      drafts = float(spoke.sum(axis=1).mean())
+      d = draft_inputs(spoke, run["view_of"], run["nouns"], run["clip_s"])
+      spoke = np.asarray(compile_verify(sp, run["inputs"], d)(
+          run["inputs"], jax.tree.map(jnp.asarray, d)))
+    per = _score_run(run, spoke)
+    dm = episode_lib.dataset_metrics(per)
+    rows.append(dict(speaker=spec, resolved=sp.spec, **{k: dm[k] for k in
+                                                        episode_lib.METRIC_KEYS},
+                     captions_per_episode=float(np.mean([m["captions"] for m in per])),
+                     drafts_per_episode=drafts))
+  return rows
+
+
+def sweep_verified(out: str | dict, grid: dict[str, Sequence[float]]) -> list[dict]:
+  """Every combination of `grid`'s verified-speaker settings on a finished run, best first.
+
+  The thresholds enter one compiled program as arrays (the speaker's rules are jnp ops on
+  its fields), so a grid of thousands compiles once.
+
+  Args:
+    out: the run folder or `load_run`'s result (it must have captioned every view: run it
+      with `always`).
+    grid: {setting: values} over `speaker.Verified`'s fields; the others take the family's
+      preset.
+
+  Returns:
+    one dict per combination, sorted by ED-S (highest first): the settings, the spec, the
+    dataset means of `episode.METRIC_KEYS`, captions_per_episode, drafts_per_episode.
+  """
+  import itertools
+
+  run = load_run(out) if isinstance(out, str) else out
+  fields = [f.name for f in dataclasses.fields(speaker_lib.Verified)]
+  for k in grid:
+    if k not in fields:
+      raise ValueError(f"grid: {k!r} is not a verified-speaker setting; expected {fields}")
+  if (run["view_of"] < 0).any():
+    raise ValueError("sweep_verified: the run did not caption every view (run it with always)")
+  preset = dict(speaker_lib.PRESETS[run["family"]])
+  names = list(grid)
+  combos = list(itertools.product(*(grid[k] for k in names)))
+  params = {k: np.array([c[j] for c in combos], np.float32) for j, k in enumerate(names)}
+  all_views = np.ones(run["view_of"].shape, bool)
+  drafts = jax.tree.map(jnp.asarray, draft_inputs(all_views, run["view_of"], run["nouns"],
+                                                  run["clip_s"]))
+
+  def one(p, x, d):
+    sp = speaker_lib.Verified(**{**preset, **p})
+    proposed = jax.vmap(sp.propose)(x)
+    return speaker_lib.verify_over(sp, x, d.replace(valid=d.valid & proposed))[0], proposed
+
+  fn = jax.jit(jax.vmap(jax.vmap(one, in_axes=(None, 0, 0)), in_axes=(0, None, None)))
+  spoke, proposed = jax.device_get(fn(params, run["inputs"], drafts))
+  ints = {f.name for f in dataclasses.fields(speaker_lib.Verified) if f.type in (int, "int")}
+  rows = []
+  for c, (s, pr) in enumerate(zip(spoke, proposed)):
+    settings = {**preset, **{k: (int(combos[c][j]) if k in ints else float(combos[c][j]))
+                             for j, k in enumerate(names)}}
+    sp = speaker_lib.Verified(**settings)
+    per = _score_run(run, np.asarray(s))
+    dm = episode_lib.dataset_metrics(per)
+    rows.append(dict(settings, spec=sp.spec, **{k: dm[k] for k in episode_lib.METRIC_KEYS},
+                     captions_per_episode=float(np.mean([m["captions"] for m in per])),
+                     drafts_per_episode=float(np.asarray(pr).sum(axis=1).mean())))
+  rows.sort(key=lambda r: -r["ED-S"])
+  return rows
 
 
 # ------------------------------------------------------------------------------------ table
@@ -523,6 +804,10 @@ def format_table(result: dict) -> str:
   if result.get("calibration"):
     lines.append("activation thresholds " + _calibration_note(result["calibration"],
                                                               result["encoder"]))
+  for spec, d in (result.get("drafts") or {}).items():
+    r = next(x for x in rows if x["speaker"] == spec)
+    lines.append(f"{spec}: {d:.1f} views proposed and drafted per episode, "
+                 f"{r['captions_per_episode']:.1f} spoken (their check: {r['resolved']})")
   g = goal_check(rows)
   if g is not None:
     gain = "n/a (best threshold ED-S is 0)" if g["gain"] is None else f"{100 * g['gain']:+.1f} %"
@@ -546,3 +831,30 @@ def throughput_row(result: dict) -> dict:
               beam=r0["beam"], caption_batch=cfg["caption_batch"], chunk=cfg["chunk"],
               camera=r0["camera"], device=r0["device"],
               **{k: (None if tm[k] is None else round(float(tm[k]), 4)) for k in keep})
+
+
+def _main(argv: Sequence[str] | None = None) -> int:
+  """`python -m jaxplore.eval.episodes sweep RUN_DIR [--top K] [--json FILE]`: the verified
+  speaker's sweep (`sweep_verified` over `speaker.verified.SWEEP_GRID`) on a finished run
+  that captioned every view (run with `always`, e.g. the table's speakers)."""
+  import argparse
+
+  p = argparse.ArgumentParser(prog="python -m jaxplore.eval.episodes")
+  sub = p.add_subparsers(dest="cmd", required=True)
+  sw = sub.add_parser("sweep", help="sweep the verified speaker's settings on a run folder")
+  sw.add_argument("run_dir")
+  sw.add_argument("--top", type=int, default=20, help="rows to print (best ED-S first)")
+  sw.add_argument("--json", default=None, help="write every row to this file")
+  a = p.parse_args(argv)
+  rows = sweep_verified(a.run_dir, {k: list(v) for k, v in speaker_lib.SWEEP_GRID.items()})
+  if a.json:
+    with open(a.json, "w") as f:
+      json.dump(rows, f, indent=1)
+  for r in rows[:a.top]:
+    print(f"{r['ED-S']:.4f}  CLIP-S {r['CLIP-S']:.3f}  IoU {r['IoU']:.3f}  "
+          f"captions/ep {r['captions_per_episode']:5.1f}  {r['spec']}")
+  return 0
+
+
+if __name__ == "__main__":
+  raise SystemExit(_main())

@@ -6,7 +6,9 @@
     spoke, state = sp.speak(state, speaker.speaker_input(env_state), key)   # one robot
 
 base.py holds the input/state pytrees and reductions, policies.py the speakers (the paper's
-always / depth / objects / activation, and novelty), activation.py the CLIP activation scalar
+always / depth / objects / activation, and novelty), verified.py the verified-novelty speaker
+(proposes views on device, speaks the drafted captions that are grounded in the view, name a
+landmark not yet said and fit the view by CLIP-S), activation.py the CLIP activation scalar
 and its calibration, registry.py the spec strings and the paper's thresholds per family.
 """
 from jaxplore.speaker.activation import (PAPER_A, PAPER_ACTIVATION_LOQ, activation_value,
@@ -18,12 +20,14 @@ from jaxplore.speaker.policies import (Activation, Always, Depth, Novelty, Objec
                                        speak_over)
 from jaxplore.speaker.registry import (PAPER_THRESHOLDS, SPEAKERS, paper_specs, parse_speaker,
                                        register)
+from jaxplore.speaker.verified import (PRESETS, SWEEP_GRID, Draft, Verified, category_fraction,
+                                       drafts_from, mentions, verify_over)
 
 __all__ = [
-    "PAPER_A", "PAPER_ACTIVATION_LOQ", "PAPER_THRESHOLDS", "RELEVANT_FRACTION", "SPEAKERS",
-    "Activation", "Always", "Depth", "Novelty", "Objects", "Speaker", "SpeakerInput",
-    "SpeakerState", "activation_value", "calibrate_activation", "category_area", "init_state",
-    "mean_depth", "nameable_categories",
-    "paper_specs", "parse_speaker", "register", "relevant_categories", "relevant_instances",
-    "speak_over", "speaker_input",
+    "PAPER_A", "PAPER_ACTIVATION_LOQ", "PAPER_THRESHOLDS", "PRESETS", "RELEVANT_FRACTION",
+    "SPEAKERS", "SWEEP_GRID", "Activation", "Always", "Depth", "Draft", "Novelty", "Objects",
+    "Speaker", "SpeakerInput", "SpeakerState", "Verified", "activation_value",
+    "calibrate_activation", "category_area", "category_fraction", "drafts_from", "init_state",
+    "mean_depth", "mentions", "nameable_categories", "paper_specs", "parse_speaker", "register",
+    "relevant_categories", "relevant_instances", "speak_over", "speaker_input", "verify_over",
 ]

@@ -1,7 +1,7 @@
 """Speakers by name: the registry, spec strings (`--speaker NAME[:ARGS]`) and the paper's presets.
 
 Spec grammar (whitespace ignored):
-    NAME                     defaults                       always, novelty
+    NAME                     defaults                       always, novelty, verified
     NAME:VALUE               the speaker's main threshold   depth:1.5, objects:2, activation:0.31
     NAME:KEY=VALUE[,...]     named settings                 novelty:min_new=1,min_depth=1.0
   activation also takes, given `activation_values` (our activations over an episode set):
@@ -10,7 +10,11 @@ Spec grammar (whitespace ignored):
                              (`activation.calibrate_activation` for the family)
 
 Main thresholds: depth min_depth (metres), objects min_objects (instances), activation
-min_activation (our encoder's scale), novelty min_new (new categories).
+min_activation (our encoder's scale), novelty min_new (new categories), verified min_clip_s
+(CLIP-S of a spoken draft).
+
+Defaults: a speaker's dataclass defaults, except verified, whose defaults are the family's
+preset (`verified.PRESETS`); settings given in the spec override them.
 """
 from __future__ import annotations
 
@@ -19,13 +23,16 @@ import math
 from typing import Callable, Sequence
 
 from jaxplore.speaker import activation as act_lib
-from jaxplore.speaker import policies
+from jaxplore.speaker import policies, verified
 
 SPEAKERS: dict[str, type[policies.Speaker]] = {
     cls.name: cls for cls in (policies.Always, policies.Depth, policies.Objects,
-                              policies.Activation, policies.Novelty)}
+                              policies.Activation, policies.Novelty, verified.Verified)}
 _MAIN: dict[str, str] = {"depth": "min_depth", "objects": "min_objects",
-                         "activation": "min_activation", "novelty": "min_new"}
+                         "activation": "min_activation", "novelty": "min_new",
+                         "verified": "min_clip_s"}
+# Family presets of a speaker's settings (the others use their dataclass defaults).
+_PRESETS: dict[str, dict[str, dict[str, object]]] = {"verified": verified.PRESETS}
 
 # The paper's thresholds per family (Sec. IV-B): small <-> Gibson, large <-> MP3D.
 PAPER_THRESHOLDS: dict[str, dict[str, tuple[float, ...]]] = {
@@ -92,6 +99,10 @@ _RANGES: dict[str, tuple[Callable[[object], bool], str]] = {
     "min_new": (lambda v: v >= 1, ">= 1 new category"),
     "fraction": (lambda v: 0 < v <= 1, "in (0, 1] of the image"),
     "max_mentions": (lambda v: 1 <= v <= 8, "in 1..8 categories"),
+    "min_object": (lambda v: 0 <= v <= 1, "in [0, 1] of the image"),
+    "ground_fraction": (lambda v: 0 < v <= 1, "in (0, 1] of the image"),
+    "max_ungrounded": (lambda v: v >= 0, ">= 0 landmarks"),
+    "min_clip_s": (lambda v: 0 <= v <= 2.5, "in [0, 2.5] (CLIP-S, w = 2.5)"),
 }
 
 
@@ -134,8 +145,8 @@ def parse_speaker(spec: str, family: str = "small",
 
   Args:
     spec: e.g. 'always', 'depth:1.5', 'objects:2', 'activation:q0.5', 'activation:paper5.0',
-      'novelty', 'novelty:min_new=1,min_depth=1.0,rooms=1'.
-    family: 'small' or 'large' (used by the paperA activation form).
+      'novelty', 'novelty:min_new=1,min_depth=1.0,rooms=1', 'verified', 'verified:1.8'.
+    family: 'small' or 'large' (the paperA activation form and verified's presets).
     activation_values: our activations over an episode set (for the q / paper forms).
 
   Raises:
@@ -154,6 +165,7 @@ def parse_speaker(spec: str, family: str = "small",
   cls = SPEAKERS[name]
   fields = {f.name: f for f in dataclasses.fields(cls)}
   kwargs: dict[str, object] = {}
+  preset = dict(_PRESETS.get(name, {}).get(family, {}))
   if args:
     items = args.split(",")
     if len(items) == 1 and "=" not in items[0]:
@@ -183,4 +195,4 @@ def parse_speaker(spec: str, family: str = "small",
   elif name == "activation":
     raise ValueError(f"speaker {spec!r}: activation needs a threshold: activation:VALUE, "
                      "activation:qP or activation:paperA")
-  return cls(**kwargs)
+  return cls(**{**preset, **kwargs})

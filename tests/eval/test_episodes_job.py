@@ -12,7 +12,11 @@ from jaxplore.eval import episode as episode_lib
 from jaxplore.eval import episodes as ev
 from jaxplore.eval import nouns as nouns_lib
 
-SPEAKERS = ("always", "depth:1.0", "activation:paper5.0", "novelty", "depth:100")
+# LOOSE: the verified speaker with its grounding and CLIP-S gates opened, so that it speaks
+# in a 10-step episode of 32x32 views (the presets are tuned for 128x128 ones).
+LOOSE = "verified:min_clip_s=0.0,max_ungrounded=9"
+SPEAKERS = ("always", "depth:1.0", "activation:paper5.0", "novelty", "depth:100", "verified",
+            LOOSE)
 
 
 @pytest.fixture(scope="module")
@@ -89,7 +93,8 @@ def test_the_table_and_its_csv_rows(run, capsys):
   for label in ("always", "D >= 1.0", "A >= 5.0", "novelty", "D >= 100"):
     assert label in table
   assert "calibrated on these episodes' activations" in table
-  assert "goal check: novelty" in table
+  assert "goal check: verified" in table
+  assert f"{LOOSE}: 10.0 views proposed and drafted per episode" in table
   rows = list(csv.DictReader(open(out / "rows.csv")))
   assert [r["speaker"] for r in rows] == list(SPEAKERS)
   for r in rows:
@@ -139,3 +144,41 @@ def test_live_captioner_activation_is_the_speakers_and_batches_are_padded():
                                        for i in range(5)]
   assert cap.captions(cap.encode(frames[:0]).grid) == [] and len(cap.clip_s(
       np.zeros((0, 32), np.float32), [])) == 0
+
+
+def test_the_verified_speaker_speaks_checked_drafts_and_rescore_agrees(run):
+  out, doc, result = run
+  always = {c["step"]: c for c in doc["speakers"]["always"]["captions"]}
+  loose = doc["speakers"][LOOSE]
+  assert loose["metrics"]["drafts"] == 10            # every view proposed (gates off)
+  said: set[str] = set()
+  for c in loose["captions"]:                        # spoken = drafts naming something new
+    assert c["text"] == always[c["step"]]["text"]
+    assert set(c["nouns"]) - said
+    said |= set(c["nouns"])
+  # Every draft that named something new was spoken (CLIP-S and grounding gates are open).
+  said, want = set(), []
+  for step in sorted(always):
+    if set(always[step]["nouns"]) - said:
+      want.append(step)
+      said |= set(always[step]["nouns"])
+  assert [c["step"] for c in loose["captions"]] == want
+  # rescore on the run folder reproduces the job's rows (same code path, no rollout), and
+  # sweep_verified's grid point equals rescore's speaker.
+  rows = {r["speaker"]: r for r in result["rows"]}
+  again = {r["speaker"]: r for r in ev.rescore(str(out / "run"), list(SPEAKERS))}
+  for spec in SPEAKERS:
+    for k in episode_lib.METRIC_KEYS:
+      assert again[spec][k] == pytest.approx(rows[spec][k], abs=1e-4), (spec, k)
+  assert again[LOOSE]["drafts_per_episode"] == 10.0
+  grid = ev.sweep_verified(str(out / "run"), {"min_clip_s": [0.0, 2.4], "max_ungrounded": [9]})
+  assert sorted(g["min_clip_s"] for g in grid) == [0.0, 2.4]
+  assert grid[0]["ED-S"] >= grid[1]["ED-S"]                  # best first
+  point = next(g for g in grid if g["min_clip_s"] == 0.0)
+  assert point["ED-S"] == pytest.approx(rows[LOOSE]["ED-S"], abs=1e-4)
+  assert point["spec"] == rows[LOOSE]["resolved"]
+
+
+def test_a_proposal_without_a_draft_is_refused():
+  with pytest.raises(ValueError, match="proposed but not captioned"):
+    ev.draft_inputs(np.array([[True, True]]), np.array([[0, -1]]), [["bed"]], np.array([1.0]))
