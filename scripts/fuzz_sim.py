@@ -25,9 +25,11 @@ def main(argv=None) -> int:
   p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
   p.add_argument("--steps", type=int, default=128, help="actions per robot")
   p.add_argument("--batch", type=int, default=1024, help="robots stepped together")
-  p.add_argument("--family", default="small", choices=["small", "large"])
+  p.add_argument("--family", default="small", choices=["small", "large", "both"],
+                 help="both: --scenes of each family in one program (small re-slotted)")
   p.add_argument("--split", default="train", choices=["train", "val", "test"])
-  p.add_argument("--scenes", type=int, default=64, help="distinct apartments, tiled over batch")
+  p.add_argument("--scenes", type=int, default=64,
+                 help="distinct apartments (of each family), tiled over the batch")
   p.add_argument("--chunk", type=int, default=64, help="steps per jitted call")
   p.add_argument("--invalid-fraction", type=float, default=0.2)
   p.add_argument("--seed", type=int, default=0)
@@ -37,18 +39,17 @@ def main(argv=None) -> int:
   a = p.parse_args(argv)
   if a.budget < 0:
     p.error(f"--budget={a.budget} must be >= 0")
-  cfg = fuzz.FuzzConfig(family=a.family, split=a.split, scenes=min(a.scenes, a.batch),
+  cfg = fuzz.FuzzConfig(family=a.family, split=a.split, scenes=a.scenes,
                         batch=a.batch, steps=a.steps, chunk=a.chunk,
                         invalid_fraction=a.invalid_fraction, seed=a.seed)
   # Physics only: nothing is rendered, so a tiny camera keeps the state's unused observation
   # buffers small at B = 8192 (the camera plays no part in the dynamics).
   r = fuzz.run(cfg, EnvConfig(camera=CameraConfig(width=8, rows=8)))
   at = r["worst_at"]
-  print(f"{r['env_steps']:,} env-steps checked ({a.family}, {cfg.scenes} apartments, "
+  print(f"{r['env_steps']:,} env-steps checked ({a.family}, {r['scenes']} apartments, "
         f"B={a.batch}, {a.steps} steps) on {r['device']}")
   print(f"worst penetration {r['worst_penetration_m'] * 100:.3f} cm (robot {at['robot']}, "
-        f"{a.family}/{a.split}/{at['scene']}, step {at['step']}); steps over 1 cm: "
-        f"{r['steps_over_1cm']}")
+        f"{at['scene']}, step {at['step']}); steps over 1 cm: {r['steps_over_1cm']}")
   print(f"action rule: {r['flag_wrong']} misflagged, {r['noop_collided']} no-ops collided, "
         f"no-op motion max {r['noop_moved_max_m']:.2e} m, all poses finite: {r['all_finite']}; "
         f"invalid {r['invalid_fraction']:.1%}, collided {r['collided_fraction']:.1%}")

@@ -128,3 +128,48 @@ def stack_scenes(scenes: list[Scene]) -> Scene:
   if not scenes:
     raise ValueError("stack_scenes needs at least one scene")
   return jax.tree.map(lambda *xs: np.stack(xs), *scenes)
+
+
+# Fill value of each slot array's unused entries (module docstring: parked slots). Centres
+# not listed are filled with 0; box and cylinder centres are parked below the floor.
+_PAD = {"box_center": None, "cyl_center": None, "obstacle_center": -1000.0, "occupancy":
+        OCC_OUTSIDE, "room_index": -1, "room_type": -1, "instance_room": -1}
+
+
+def pad_scene(scene: Scene, capacity: Capacity) -> Scene:
+  """One apartment (numpy) re-slotted into a larger family's capacity: the extra slots are
+  parked, the grid grows at its far edges with OCC_OUTSIDE (world coordinates unchanged), so
+  the geometry, the renderer's picture and the physics are those of the original. Lets
+  apartments of both families share one compiled program (tests/sim/test_fuzz.py).
+
+  Raises:
+    ValueError: naming the slot kind, where the capacity is smaller than the scene's.
+  """
+  want = {"box": capacity.num_boxes, "cyl": capacity.num_cylinders,
+          "obstacle": capacity.num_obstacles, "instance": capacity.num_instances,
+          "room": capacity.num_rooms, "grid": capacity.grid_size}
+  have = {"box": scene.box_center.shape[0], "cyl": scene.cyl_center.shape[0],
+          "obstacle": scene.obstacle_center.shape[0], "instance": scene.instance_category.shape[0],
+          "room": scene.room_type.shape[0], "grid": scene.occupancy.shape[0]}
+  if scene.start_pose.shape[0] != capacity.num_starts:
+    raise ValueError(f"pad_scene: start poses {scene.start_pose.shape[0]} != capacity's "
+                     f"{capacity.num_starts} (start poses are not slots: they cannot be padded)")
+  for k in want:
+    if want[k] < have[k]:
+      raise ValueError(f"pad_scene: the capacity has {want[k]} {k} slots, the scene {have[k]}")
+  out = {}
+  for name, value in vars(scene).items():
+    value = np.asarray(value)
+    kind = ("grid" if name in ("occupancy", "room_index") else
+            "instance" if name.startswith("instance_") else name.split("_")[0])
+    if kind not in want or value.ndim == 0:
+      out[name] = value
+      continue
+    pad = [(0, want[kind] - have[kind])] * (2 if kind == "grid" else 1)
+    pad += [(0, 0)] * (value.ndim - len(pad))
+    fill = _PAD.get(name, 0)
+    padded = np.pad(value, pad, constant_values=0 if fill is None else fill)
+    if fill is None:  # parked below the floor
+      padded[have[kind]:, 2] = PARK_Z
+    out[name] = padded.astype(value.dtype)
+  return Scene(**out)

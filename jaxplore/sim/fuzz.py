@@ -39,8 +39,10 @@ class FuzzConfig:
   """One fuzz run.
 
   Attributes:
-    family, split: which apartments; `scenes` distinct ones (indices 0..scenes-1), tiled over
-      the batch.
+    family, split: which apartments; `scenes` distinct ones of the family (indices
+      0..scenes-1), tiled over the batch. family "both": `scenes` of each family, the small
+      ones re-slotted to the large capacity (types.pad_scene: same geometry) so both run in
+      one compiled program.
     batch: robots stepped together (one vmap); steps: actions per robot; chunk: steps per
       jitted call (a divisor is not needed: the last chunk is shorter).
     invalid_fraction: share of out-of-range actions; forward_fraction: share of forward
@@ -49,7 +51,7 @@ class FuzzConfig:
     keep_trajectories: also return every step's pose and action (host memory: T x B).
     seed: start poses and actions are a function of it.
   """
-  family: types.Family = "small"
+  family: str = "small"
   split: types.Split = "train"
   scenes: int = 16
   batch: int = 16
@@ -68,6 +70,8 @@ class FuzzConfig:
     if not 0.0 <= self.invalid_fraction <= 1.0 or not 0.0 <= self.forward_fraction <= 1.0:
       raise ValueError("FuzzConfig.invalid_fraction and forward_fraction must lie in [0, 1], "
                        f"got {self.invalid_fraction}, {self.forward_fraction}")
+    if self.family not in ("small", "large", "both"):
+      raise ValueError(f"FuzzConfig.family={self.family!r}: choose small, large or both")
     if not 0.0 <= self.near[0] < self.near[1]:
       raise ValueError(f"FuzzConfig.near={self.near} must be (lo, hi) with 0 <= lo < hi metres")
 
@@ -159,16 +163,26 @@ def _chunk(env: LocoBotEnv, cfg: FuzzConfig, steps: int, state, key):
   return state, summary, traj
 
 
+def apartments(cfg: FuzzConfig) -> list[str]:
+  """Names family/split/index of the run's apartments; robot b drives apartment b % len."""
+  families = ("small", "large") if cfg.family == "both" else (cfg.family,)
+  return [f"{f}/{cfg.split}/{i}" for f in families for i in range(cfg.scenes)]
+
+
 def setup(cfg: FuzzConfig, env_config: EnvConfig | None = None):
   """(env, initial batched State, host Scene batch [B, ...]) for `cfg`."""
   env_config = env_config or EnvConfig()
   env = LocoBotEnv(env_config)
-  base = [generate.generate_scene(cfg.family, cfg.split, i) for i in range(cfg.scenes)]
+  names = apartments(cfg)
+  base = [generate.generate_scene(*n.split("/")[:2], int(n.split("/")[2])) for n in names]
+  if cfg.family == "both":
+    base = [types.pad_scene(s, types.CAPACITY["large"]) for s in base]
   rng = np.random.default_rng(cfg.seed)
-  per_scene = -(-cfg.batch // cfg.scenes)
+  n = len(base)
+  per_scene = -(-cfg.batch // n)
   starts = [hazard_starts(s, per_scene, rng, env_config.robot_radius, cfg.near) for s in base]
-  index = np.arange(cfg.batch) % cfg.scenes
-  poses = np.stack([starts[i][b // cfg.scenes] for b, i in enumerate(index)])
+  index = np.arange(cfg.batch) % n
+  poses = np.stack([starts[i][b // n] for b, i in enumerate(index)])
   scenes = types.stack_scenes([base[i] for i in index])
   keys = jax.random.split(jax.random.PRNGKey(cfg.seed), cfg.batch)
   state = jax.jit(wrappers.Batched(env).start)(keys, scenes)
@@ -204,10 +218,12 @@ def run(cfg: FuzzConfig, env_config: EnvConfig | None = None) -> dict:
   worst = np.stack([r["worst"] for r in reports])                      # [chunks, B]
   c, b = np.unravel_index(int(worst.argmax()), worst.shape)
   total = cfg.steps * cfg.batch
+  names = apartments(cfg)
   out = dict(
-      family=cfg.family, split=cfg.split, scenes=cfg.scenes, batch=cfg.batch, steps=cfg.steps,
+      family=cfg.family, split=cfg.split, scenes=len(names), batch=cfg.batch, steps=cfg.steps,
       env_steps=total, worst_penetration_m=float(worst.max()),
-      worst_at=dict(robot=int(b), scene=int(b % cfg.scenes), step=int(reports[c]["worst_t"][b])),
+      worst_at=dict(robot=int(b), scene=names[b % len(names)],
+                    step=int(reports[c]["worst_t"][b])),
       steps_over_1cm=int(sum(r["over_1cm"].sum() for r in reports)),
       flag_wrong=int(sum(r["flag_wrong"].sum() for r in reports)),
       noop_collided=int(sum(r["noop_collided"].sum() for r in reports)),

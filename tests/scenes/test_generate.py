@@ -357,3 +357,28 @@ def test_generate_batch():
   b = generate.generate_batch("small", "val", [0, 1])
   assert b.occupancy.shape == (2, 512, 512) and b.box_center.shape == (2, 384, 3)
   np.testing.assert_array_equal(b.box_center[1], _scene("small", "val", 1).box_center)
+
+
+def test_pad_scene_keeps_the_apartment():
+  s = _scene("small", "val", 0)
+  big = types.CAPACITY["large"]
+  p = types.pad_scene(s, big)
+  ref = _scene("large", "test", 0)
+  for k, v in vars(p).items():
+    assert v.shape == getattr(ref, k).shape and v.dtype == getattr(ref, k).dtype, k
+  g, nb, nc, no = 512, 384, 64, 192
+  np.testing.assert_array_equal(p.occupancy[:g, :g], s.occupancy)
+  assert np.all(p.occupancy[g:] == types.OCC_OUTSIDE) and np.all(p.occupancy[:, g:] == 0)
+  assert np.all(p.room_index[g:] == -1)
+  for k in ("box_center", "box_half", "box_rgb", "box_category", "cyl_center", "cyl_radius",
+            "obstacle_center", "obstacle_half", "obstacle_yaw"):
+    n = {"box": nb, "cyl": nc, "obs": no}[k[:3]]
+    np.testing.assert_array_equal(getattr(p, k)[:n], getattr(s, k), err_msg=k)
+  assert np.all(p.box_center[nb:, 2] == types.PARK_Z) and np.all(p.box_half[nb:] == 0)
+  assert np.all(p.cyl_center[nc:, 2] == types.PARK_Z) and np.all(p.cyl_radius[nc:] == 0)
+  assert np.all(p.obstacle_half[no:] == 0) and np.all(p.obstacle_center[no:] < -100)
+  assert np.all(p.instance_room[96:] == -1) and np.all(p.room_type[8:] == -1)
+  np.testing.assert_array_equal(p.start_pose, s.start_pose)
+  assert float(p.free_area) == float(s.free_area)
+  with pytest.raises(ValueError, match="the capacity has 384 box slots, the scene 1536"):
+    types.pad_scene(ref, types.CAPACITY["small"])

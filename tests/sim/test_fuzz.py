@@ -43,21 +43,26 @@ def test_reference_distance_by_hand():
   np.testing.assert_allclose(_footprint_penetration(xy, S, 0.18), expect, atol=1e-12)
 
 
-@pytest.mark.parametrize("family, scenes, steps, seed", [("small", 16, 96, 0),
-                                                          ("large", 4, 48, 1)])
-def test_no_step_leaves_the_footprint_1cm_inside_an_obstacle(family, scenes, steps, seed):
-  cfg = fuzz.FuzzConfig(family=family, scenes=scenes, batch=scenes, steps=steps, chunk=steps,
-                        keep_trajectories=True, seed=seed)
+def test_no_step_leaves_the_footprint_1cm_inside_an_obstacle():
+  """8 small and 8 large apartments (one compiled program: the small ones re-slotted), one
+  robot each, 96 steps: 1,536 env-steps, every one checked."""
+  scenes, steps = 8, 96
+  cfg = fuzz.FuzzConfig(family="both", scenes=scenes, batch=2 * scenes, steps=steps,
+                        chunk=steps, keep_trajectories=True, seed=0)
   report = fuzz.run(cfg, CONFIG)
+  names = fuzz.apartments(cfg)
+  assert names[0] == "small/train/0" and names[-1] == "large/train/7"
   traj = report["trajectories"]
   poses, actions = traj["pose"], traj["action"]                         # [T, B, 3], [T, B]
-  assert report["env_steps"] == steps * scenes == poses.shape[0] * poses.shape[1]
+  batch = poses.shape[1]
+  assert report["env_steps"] == steps * batch == 1536
   radius = CONFIG.robot_radius
   pen = np.stack([_footprint_penetration(poses[:, b, :2],
                                          _one(report["scenes_batch"], b), radius)
-                  for b in range(scenes)], 1)
+                  for b in range(batch)], 1)
   worst = np.unravel_index(pen.argmax(), pen.shape)
-  assert pen.max() <= BUDGET, f"step {worst[0]} robot {worst[1]}: {pen.max() * 100:.2f} cm in"
+  assert pen.max() <= BUDGET, (f"step {worst[0]} in {names[worst[1]]}: "
+                              f"{pen.max() * 100:.2f} cm in")
   # The device check the long script reports agrees with the reference on every step.
   np.testing.assert_allclose(traj["penetration"], pen, atol=2e-6)
   assert report["worst_penetration_m"] == pytest.approx(pen.max(), abs=2e-6)
