@@ -16,7 +16,8 @@ Storage (`GlobalMapConfig.storage`). Plain storages hold a [M, M, 2] array: "flo
 uint8 [M, ceil(M / k)] with k cells per byte, packed along the columns, LSB first; each
 cell's code is (obstacle level << explored_bits) | explored level, a level being
 round(p * (2^bits - 1)):
-  "obst4_expl4"  4 + 4 bits, k = 1 (one byte a cell): the predicted map; 0.92 MB at M = 961;
+  "obst2_expl6"  2 + 6 bits, k = 1 (one byte a cell): the predicted map; 0.92 MB at M = 961;
+  "obst4_expl4"  4 + 4 bits, k = 1: the same bytes, a coarser explored channel;
   "obst3_expl1"  3 + 1 bits, k = 2: a map whose explored channel is binary (fused depth
                  projections: the pose estimator's map); 0.46 MB at M = 961;
   "expl1"        0 + 1 bit, k = 8: explored only, obstacle decodes as 0 (the oracle map of
@@ -67,10 +68,11 @@ from jaxplore.mapping.projection import (CameraConfig, LocalMapConfig,
                                          anticipation_region_from_projection,
                                          local_cell_centres, project_depth)
 
-Storage = Literal["uint8", "bfloat16", "float32", "obst4_expl4", "obst3_expl1", "expl1"]
+Storage = Literal["uint8", "bfloat16", "float32", "obst2_expl6", "obst4_expl4", "obst3_expl1",
+                  "expl1"]
 # Packed storages: (obstacle bits, explored bits) per cell (module docstring).
 PACKED_LAYOUTS: dict[str, tuple[int, int]] = {
-    "obst4_expl4": (4, 4), "obst3_expl1": (3, 1), "expl1": (0, 1)}
+    "obst2_expl6": (2, 6), "obst4_expl4": (4, 4), "obst3_expl1": (3, 1), "expl1": (0, 1)}
 _STORAGES = ("uint8", "bfloat16", "float32") + tuple(PACKED_LAYOUTS)
 
 # The scene contract's occupancy codes (jaxplore.scenes.types); repeated here so that mapping

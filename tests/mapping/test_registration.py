@@ -169,7 +169,7 @@ def _views(storage, first, then, n, gsize=21):
 
 def test_cell_seen_free_then_occupied_ends_occupied():
   # Moving average from (0, 1): obstacle after n occupied views = 1 - 0.9^n > 0.5 at n = 7.
-  for storage in ("float32", "uint8", "obst4_expl4", "obst3_expl1"):
+  for storage in ("float32", "uint8", "obst2_expl6", "obst4_expl4", "obst3_expl1"):
     out, _ = _views(storage, [0.0, 1.0], [1.0, 1.0], 20)
     occupied = (out[:, 0] > 0.5) & (out[:, 1] > 0.5)
     first = int(np.argmax(occupied)) + 1
@@ -182,11 +182,11 @@ def test_cell_seen_free_then_occupied_ends_occupied():
     else:
       # Coarse levels: a level a view towards the views' value while 2 or more levels
       # away, so never slower than the float average, ending one level below 1.0.
-      n = 15 if storage == "obst4_expl4" else 7
+      n = 2 ** reg.PACKED_LAYOUTS[storage][0] - 1
       assert first <= 7, (storage, out[:, 0])
       np.testing.assert_allclose(out[-1, 0], (n - 1) / n, atol=1e-6, err_msg=storage)
   # And back: a cell seen occupied, then free 12 times, ends free (obstacle < 0.5).
-  for storage in ("float32", "uint8", "obst4_expl4", "obst3_expl1"):
+  for storage in ("float32", "uint8", "obst2_expl6", "obst4_expl4", "obst3_expl1"):
     out, _ = _views(storage, [1.0, 1.0], [0.0, 1.0], 12)
     assert out[-1, 0] < 0.5 and out[-1, 1] == 1.0, (storage, out)
 
@@ -210,7 +210,7 @@ def test_quantised_fusion_steps_towards_far_views_only():
 def test_explored_belief_falls_when_views_contradict_it():
   # A cell believed explored-free, then seen as "outside the apartment" (1, 0), loses its
   # explored belief: 0.9^n < 0.5 at n = 7 with float storage; it is never free again.
-  for storage in ("float32", "uint8", "obst4_expl4"):
+  for storage in ("float32", "uint8", "obst2_expl6", "obst4_expl4"):
     out, _ = _views(storage, [0.0, 1.0], [1.0, 0.0], 12)
     known = out[:, 1] > 0.5
     gone = int(np.argmin(known))            # first view after which it is unknown
@@ -220,7 +220,7 @@ def test_explored_belief_falls_when_views_contradict_it():
       assert gone == 6                        # 0.9^7 = 0.478
   # A cell no local map covers is untouched: views that say nothing ((0, 0)) change nothing,
   # bit for bit, in every storage.
-  for storage in ("float32", "uint8", "obst4_expl4", "obst3_expl1", "expl1"):
+  for storage in ("float32", "uint8", "obst2_expl6", "obst4_expl4", "obst3_expl1", "expl1"):
     _, m0 = _views(storage, [0.3, 0.8], [0.0, 0.0], 1)
     _, m1 = _views(storage, [0.3, 0.8], [0.0, 0.0], 5)
     for a, b in zip(jax.tree.leaves(m0), jax.tree.leaves(m1)):
@@ -236,7 +236,7 @@ def _rand_probs(rng, shape, storage):
 
 def test_packed_storage_round_trips():
   rng = np.random.default_rng(3)
-  for storage, k in (("obst4_expl4", 1), ("obst3_expl1", 2), ("expl1", 8)):
+  for storage, k in (("obst2_expl6", 1), ("obst4_expl4", 1), ("obst3_expl1", 2), ("expl1", 8)):
     round_trip = jax.jit(lambda p: (lambda q: (q, reg.decode_map(q)))(
         reg.encode_map(p, storage)))
     for m in (21, 961):
