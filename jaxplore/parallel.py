@@ -111,7 +111,7 @@ def initialize(env: Mapping[str, str] | None = None) -> bool:
   try:
     jax.distributed.initialize(**kwargs)
   except RuntimeError as err:
-    if "already" in str(err).lower() and "initialize" in str(err).lower():
+    if "only be called once" in str(err):
       _INITIALIZED.append(True)   # someone else started it: use it
       return jax.process_count() > 1
     raise RuntimeError(

@@ -262,8 +262,26 @@ def toy(workdir: str, total: str, out: str) -> dict:
   return {"step": summary["step"], "devices": len(jax.devices()), "placed": seen}
 
 
+def multi(workdir: str, total: str, out: str) -> dict:
+  """One process of a multi-process run (jax.distributed over localhost, CPU collectives by
+  gloo; the test sets JAX_COORDINATOR_ADDRESS / JAX_NUM_PROCESSES / JAX_PROCESS_ID): host
+  data by process ranges, then the toy job on the global mesh of every process's devices."""
+  jax.config.update("jax_cpu_collectives_implementation", "gloo")
+  started = parallel.initialize()
+  mine = list(parallel.process_range(10))
+  pool = parallel.gather_hosts({"i": np.arange(10)[mine]}, 10)   # e.g. the scene pool
+  mesh = parallel.make_mesh()
+  envs = parallel.host_local_batch({"y": np.arange(8.0)[list(parallel.process_range(8))]},
+                                   mesh, 8)                     # e.g. the mapper's robots
+  result = toy(workdir, total, out)
+  return {"started": started, "process": jax.process_index(), "processes": jax.process_count(),
+          "local_devices": jax.local_device_count(), "mine": mine,
+          "pool": pool["i"].tolist(), "envs": parallel.to_host(envs)["y"].tolist(),
+          "envs_sharding": sharding_of(envs["y"]), **result}
+
+
 CHECKS = {"captioner": captioner, "mapper": mapper, "navigator": navigator,
-          "errors": errors, "toy": toy}
+          "errors": errors, "toy": toy, "multi": multi}
 
 
 if __name__ == "__main__":
