@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
 # The captioner that looks (issue 19), ONE command on one GPU (an H100), <= 9 minutes in all:
 #   1. views   described 128x128 views (the agent's camera) of both apartment families:
-#              N_TRAIN train (half per family, VPS per apartment), N_EVAL val and N_EVAL test
-#              per family (8 per apartment), rendered on the GPU by WORKERS processes of one
-#              pool (`caption.views.generate_many`);
+#              up to N_TRAIN train (half per family, VPS per apartment; as many as
+#              VIEWS_SECONDS allow), N_EVAL val and N_EVAL test per family (8 per
+#              apartment), rendered on the GPU by WORKERS processes of one pool
+#              (`caption.views.make_split_folders`);
 #   2. clip    configs/clip/look.py: ViT + the ground-truth head + room-type hard negatives,
 #              capped at CLIP_SECONDS;
 #   3. xe      configs/captioner/look.py, XE only, capped at XE_SECONDS;
@@ -37,7 +38,7 @@
 set -uo pipefail
 : "${OUT:?set OUT to a results folder}"
 START=$SECONDS
-BUDGET=${BUDGET:-530}           # seconds for everything (one call may run 600)
+BUDGET=${BUDGET:-540}           # seconds for everything (one call may run 600)
 WORK=${WORK:-runs/gpu-captioner}
 DATA=${DATA:-data/views-look}
 SIZE=${SIZE:-128}; N_TRAIN=${N_TRAIN:-24000}; N_EVAL=${N_EVAL:-512}; VPS=${VPS:-16}
@@ -46,11 +47,14 @@ CLIP_CFG=${CLIP_CFG:-configs/clip/look.py}; CAP_CFG=${CAP_CFG:-configs/captioner
 # Steps (empty: the config's); BATCH and LOG apply to both jobs when set.
 CLIP_STEPS=${CLIP_STEPS:-}; XE_STEPS=${XE_STEPS:-}; SCST_STEPS=${SCST_STEPS:-400}
 BATCH=${BATCH:-}; LOG=${LOG:-}
-CLIP_SECONDS=${CLIP_SECONDS:-110}; XE_SECONDS=${XE_SECONDS:-100}; SCST_SECONDS=${SCST_SECONDS:-80}
-# What each later stage needs (start, data, compile, final checks): reserved from the caps.
+# Budgets, seconds: the views stage starts no train shard after VIEWS_SECONDS (val and test
+# always complete, the train folders keep the shards done); the training stages' loops stop
+# at their caps (max_seconds), which shrink to what is left once the later stages' needs
+# are reserved (JOB_NEED per job: start, data, features, final validation and checkpoint).
+VIEWS_SECONDS=${VIEWS_SECONDS:-150}
+CLIP_SECONDS=${CLIP_SECONDS:-100}; XE_SECONDS=${XE_SECONDS:-90}; SCST_SECONDS=${SCST_SECONDS:-60}
 EVAL_NEED=${EVAL_NEED:-60}; SHIP_NEED=${SHIP_NEED:-20}; JOB_NEED=${JOB_NEED:-35}
 export PYTHONUNBUFFERED=1 HF_HUB_OFFLINE=1 TRANSFORMERS_OFFLINE=1
-export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-$WORK/jax-cache}
 [ -f COMMIT ] && export JAXPLORE_COMMIT=${JAXPLORE_COMMIT:-$(cat COMMIT)}
 # Where the package is on PYTHONPATH only (a device machine), the CLI is the module; an array,
 # not a function, so `timeout` can run it.
@@ -70,10 +74,14 @@ if [ ! -f "$DATA/train/captions.json" ] || [ ! -f "$DATA/val/captions.json" ] \
   say "views: $N_TRAIN train, $N_EVAL val + test per family, ${SIZE}x$SIZE, $WORKERS workers"
   # A module run (-m), not stdin: the spawned workers re-import the main module.
   python3 -m jaxplore.caption.views --root $DATA --size $SIZE --train $N_TRAIN \
-      --eval $N_EVAL --train-views-per-scene $VPS --workers $WORKERS 2>&1 | tee -a "$LOG_FILE"
+      --eval $N_EVAL --train-views-per-scene $VPS --workers $WORKERS \
+      --seconds $VIEWS_SECONDS 2>&1 | tee -a "$LOG_FILE"
 fi
 [ -f "$DATA/test/captions.json" ] || { say "views failed"; exit 1; }
-say "views ready"
+N_TRAIN=$(python3 -c "import json; print(len(json.load(open('$DATA/train/captions.json'))['images']))")
+say "views ready: $N_TRAIN train views"
+# After the views: 16 view workers compiling at once gain nothing from a shared cache.
+export JAX_COMPILATION_CACHE_DIR=${JAX_COMPILATION_CACHE_DIR:-$WORK/jax-cache}
 
 D=(--config.data.train_dir=$DATA/train --config.data.val_dir=$DATA/val
    --config.data.train_count=$N_TRAIN --config.data.val_count=$(( 2 * N_EVAL ))
@@ -85,7 +93,7 @@ D=(--config.data.train_dir=$DATA/train --config.data.val_dir=$DATA/val
 CLIP=(); [ -n "$CLIP_STEPS" ] && CLIP=(--config.total_steps=$CLIP_STEPS
     --config.eval_every=$CLIP_STEPS --config.checkpoint_every=$CLIP_STEPS
     --config.optim.warmup_steps=$(( CLIP_STEPS / 10 + 1 )))
-S=$(cap $CLIP_SECONDS $(( XE_SECONDS + SCST_SECONDS + EVAL_NEED + SHIP_NEED )))
+S=$(cap $CLIP_SECONDS $(( XE_SECONDS + SCST_SECONDS + 2 * JOB_NEED + EVAL_NEED + SHIP_NEED )))
 say "clip: up to ${S}s of steps"
 timeout $(( S + JOB_NEED + 60 )) "${J[@]}" train clip --config $CLIP_CFG --workdir $WORK/clip \
     "${D[@]}" "${CLIP[@]}" --config.max_seconds=$S > $OUT/clip.log 2>&1
@@ -99,7 +107,7 @@ if [ -n "$XE_STEPS" ]; then
   C+=(--config.xe.steps=$XE_STEPS --config.eval_every=$XE_STEPS
       --config.checkpoint_every=$XE_STEPS)
 fi
-S=$(cap $XE_SECONDS $(( SCST_SECONDS + EVAL_NEED + SHIP_NEED )))
+S=$(cap $XE_SECONDS $(( SCST_SECONDS + JOB_NEED + EVAL_NEED + SHIP_NEED )))
 say "xe: up to ${S}s of steps"
 timeout $(( S + JOB_NEED + 60 )) "${J[@]}" train captioner --config $CAP_CFG \
     --workdir $WORK/captioner "${C[@]}" --config.scst.steps=0 --config.max_seconds=$S \

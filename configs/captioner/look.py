@@ -51,6 +51,7 @@ def get_config():
   c.scst.lr = 2e-5
   c.scst.recall_weight = 0.5
   c.scst.hallucination_weight = 0.5
+  c.scst.max_images = 4_096    # SCST's views (its CIDEr-D tables): the first 4,096
 
   c.val.max_images = 512
   c.val.chunk = 256

@@ -468,12 +468,19 @@ def generate_views(split: types.Split, count: int, out: str, family: types.Famil
   return out
 
 
-def merge_shards(out: str, num_shards: int) -> str:
+def merge_shards(out: str, num_shards: int, missing_ok: bool = False) -> str:
   """Joins `captions.shard-{0..n-1}.json` into `captions.json` (ids sorted, annotation ids
-  renumbered in image order, as a one-process run writes them) and removes the shards."""
-  images, annotations, info = [], [], None
+  renumbered in image order, as a one-process run writes them) and removes the shards.
+
+  missing_ok: join the shards that exist (a folder cut short by a deadline,
+  `generate_many`); its info records the shards joined. ValueError if none exists.
+  """
+  images, annotations, info, done = [], [], None, []
   for i in range(num_shards):
     path = os.path.join(out, f"captions.shard-{i}.json")
+    if missing_ok and not os.path.isfile(path):
+      continue
+    done.append(i)
     with open(path) as f:
       part = json.load(f)
     info = part["info"]
@@ -483,9 +490,13 @@ def merge_shards(out: str, num_shards: int) -> str:
   order = {im["id"]: n for n, im in enumerate(images)}
   annotations.sort(key=lambda a: (order[a["image_id"]], a["id"]))
   annotations = [dict(a, id=n) for n, a in enumerate(annotations)]
+  if info is None:
+    raise ValueError(f"{out}: no captions.shard-*.json to merge")
+  if len(done) < num_shards:
+    info = dict(info, count=len(images), shards=f"{len(done)} of {num_shards}")
   with open(os.path.join(out, "captions.json"), "w") as f:
     json.dump(dict(info=info, images=images, annotations=annotations), f, indent=1)
-  for i in range(num_shards):
+  for i in done:
     os.remove(os.path.join(out, f"captions.shard-{i}.json"))
   return out
 
@@ -524,7 +535,11 @@ def _run_workers(split, count, out, family, size, seed, config, workers, progres
 
 @dataclasses.dataclass(frozen=True)
 class FolderSpec:
-  """One folder of `generate_many`: the arguments of `generate_views`."""
+  """One folder of `generate_many`: the arguments of `generate_views`.
+
+  shards: pieces its chunks are split into (0: one per worker; more, smaller pieces cut a
+    deadline finer). required: False lets a deadline cut the folder short.
+  """
   split: str
   count: int
   out: str
@@ -532,47 +547,70 @@ class FolderSpec:
   size: int = 224
   seed: int = 0
   config: ViewsConfig | None = None
+  shards: int = 0
+  required: bool = True
 
 
-def generate_many(specs: list[FolderSpec], workers: int = 1, progress: bool = False
-                  ) -> list[str]:
+def generate_many(specs: list[FolderSpec], workers: int = 1, progress: bool = False,
+                  deadline: float | None = None) -> list[str]:
   """Writes several described-views folders; returns their paths.
 
   With workers > 1 one pool of spawned processes serves every folder (each folder's chunks
-  split into `workers` shards, all shards queued at once): a worker compiles its renders
-  once per family and image size, not once per folder. Each folder is identical to
-  `generate_views` of its spec with one process.
+  split into `spec.shards` shards, all queued at once, required folders first, the others
+  interleaved): a worker compiles its renders once per family and image size, not once per
+  folder. Each folder is identical to `generate_views` of its spec with one process.
+
+  deadline: a `time.monotonic()` time after which no shard of a folder with required=False
+  starts; those folders join the shards done (`merge_shards(missing_ok=True)`: fewer views,
+  the same views as a full run has under those ids). Required folders always complete.
   """
+  import time
   if workers < 1:
     raise ValueError(f"--workers={workers} must be >= 1")
-  if workers == 1:
+  if workers == 1 and deadline is None:
     return [generate_views(f.split, f.count, f.out, family=f.family, size=f.size,
                            seed=f.seed, config=f.config, progress=progress) for f in specs]
   import concurrent.futures
   import multiprocessing
-  jobs = [(spec, dict(split=spec.split, count=spec.count, out=spec.out, family=spec.family,
-                      size=spec.size, seed=spec.seed, config=spec.config, progress=False,
-                      shard=(i, workers)))
-          for spec in specs for i in range(workers)]
+
+  def jobs_of(spec):
+    n = spec.shards or workers
+    return [(spec, n, dict(split=spec.split, count=spec.count, out=spec.out,
+                           family=spec.family, size=spec.size, seed=spec.seed,
+                           config=spec.config, progress=False, shard=(i, n)))
+            for i in range(n)]
+
+  import itertools
+  first = [j for spec in specs if spec.required for j in jobs_of(spec)]
+  rest = [jobs_of(spec) for spec in specs if not spec.required]
+  # Round-robin over the optional folders, so a deadline cuts each of them alike.
+  jobs = first + [j for group in itertools.zip_longest(*rest) for j in group if j]
   bar = None
   if progress:
     from tqdm import tqdm
     bar = tqdm(total=len(jobs), desc="view shards", unit="shard")
-  with concurrent.futures.ProcessPoolExecutor(
-      workers, mp_context=multiprocessing.get_context("spawn"),
-      initializer=_worker_env) as pool:
-    futures = [(spec, job, pool.submit(_generate_shard, job)) for spec, job in jobs]
+  ctx = multiprocessing.get_context("spawn")
+  with concurrent.futures.ProcessPoolExecutor(workers, mp_context=ctx,
+                                              initializer=_worker_env) as pool:
+    futures = [(spec, job, pool.submit(_generate_shard, job)) for spec, _, job in jobs]
     for spec, job, future in futures:
+      if (deadline is not None and not spec.required and time.monotonic() > deadline
+          and future.cancel()):
+        continue
       try:
         future.result()
+      except concurrent.futures.CancelledError:
+        continue
       except Exception as err:  # noqa: BLE001 - name the shard, keep the cause
-        raise RuntimeError(f"view worker {job['shard'][0]} of {workers} for {spec.out} "
-                           f"failed: {err}; rerun with workers=1 to see the traceback") from err
+        raise RuntimeError(f"view worker {job['shard'][0]} of {job['shard'][1]} for "
+                           f"{spec.out} failed: {err}; rerun with workers=1 to see the "
+                           "traceback") from err
       if bar is not None:
         bar.update(1)
   if bar is not None:
     bar.close()
-  return [merge_shards(spec.out, workers) for spec in specs]
+  return [merge_shards(spec.out, spec.shards or workers, missing_ok=not spec.required)
+          for spec in specs]
 
 
 FAMILIES = tuple(_FAMILY)   # the apartment families; "both" in a data config means all
@@ -589,33 +627,44 @@ def family_parts(folder: str, count: int) -> list[tuple[str, str, int]]:
 def combine_folders(out: str, parts: list[str]) -> str:
   """Writes `out` as the union of described-views folders (e.g. one per family).
 
-  Images are hard-linked (copied where links fail) as `out/images/<k>-<name>`, image ids
-  renumbered 0.. in part order, annotation ids too; `info` lists the parts' infos. Each
-  image keeps its `scene`, `pose`, `room` and `objects`, so grounding and region boxes
-  work on the union as on its parts.
+  Images are hard-linked (copied where links fail) as `out/images/<k>-<name>`; image ids
+  are renumbered 0.. taking the parts in turn (view 0 of each part, then view 1, ...), so
+  any first n views of the union mix the parts evenly (a val.max_images or
+  scst.max_images prefix sees both families); annotation ids follow in image order. `info`
+  lists the parts' infos. Each image keeps its `scene`, `pose`, `room` and `objects`, so
+  grounding and region boxes work on the union as on its parts.
   """
+  import itertools
   import shutil
   os.makedirs(os.path.join(out, "images"), exist_ok=True)
-  images, annotations, infos = [], [], []
-  for k, part in enumerate(parts):
-    meta = data.read_captions_json(part)
-    infos.append(meta.get("info"))
-    new_id = {}
-    for im in meta["images"]:
-      name = im["file_name"][len("images/"):] if im["file_name"].startswith(
-          "images/") else im["file_name"]
-      dst_name = f"{k}-{name}"
-      src, dst = os.path.join(part, "images", name), os.path.join(out, "images", dst_name)
-      if os.path.lexists(dst):
-        os.remove(dst)
-      try:
-        os.link(src, dst)
-      except OSError:
-        shutil.copyfile(src, dst)
-      new_id[im["id"]] = len(images)
-      images.append(dict(im, id=len(images), file_name=dst_name))
+  metas = [data.read_captions_json(part) for part in parts]
+  refs = []
+  for meta in metas:
+    by_image: dict = {}
     for a in meta["annotations"]:
-      annotations.append(dict(a, id=len(annotations), image_id=new_id[a["image_id"]]))
+      by_image.setdefault(a["image_id"], []).append(a)
+    refs.append(by_image)
+  order = [x for group in itertools.zip_longest(
+      *[[(k, im) for im in meta["images"]] for k, meta in enumerate(metas)]) for x in group
+      if x is not None]
+  images, annotations = [], []
+  for k, im in order:
+    part = parts[k]
+    name = im["file_name"][len("images/"):] if im["file_name"].startswith(
+        "images/") else im["file_name"]
+    dst_name = f"{k}-{name}"
+    src, dst = os.path.join(part, "images", name), os.path.join(out, "images", dst_name)
+    if os.path.lexists(dst):
+      os.remove(dst)
+    try:
+      os.link(src, dst)
+    except OSError:
+      shutil.copyfile(src, dst)
+    new_id = len(images)
+    images.append(dict(im, id=new_id, file_name=dst_name))
+    for a in refs[k].get(im["id"], []):
+      annotations.append(dict(a, id=len(annotations), image_id=new_id))
+  infos = [meta.get("info") for meta in metas]
   with open(os.path.join(out, "captions.json"), "w") as f:
     json.dump(dict(info=dict(generator="jaxplore.caption.views.combine_folders", parts=infos),
                    images=images, annotations=annotations), f, indent=1)
@@ -669,24 +718,33 @@ def ensure_views(folder: str, split: str, count: int, family: str, size: int,
 
 def make_split_folders(root: str, size: int, n_train: int, n_eval: int,
                        train_views_per_scene: int = 16, workers: int = 1,
-                       seed: int = 0) -> dict[str, str]:
+                       seed: int = 0, seconds: float = 0.0) -> dict[str, str]:
   """The train / val / test folders of a both-families recipe (scripts/gpu_captioner.sh).
 
   `root/<split>/parts/<family>` per family (`family_parts`; n_train views split evenly,
   `train_views_per_scene` per apartment; n_eval val and n_eval test views per family, 8 per
   apartment) made by one worker pool (`generate_many`), and their unions in `root/<split>`
   (`combine_folders`): the folders a family="both" config reads. Parts already written are
-  kept. Returns {split: folder}.
+  kept. seconds > 0: a budget after which no further train shard starts (val and test
+  always complete; the train folders keep the shards done, 4 per worker, both families
+  alike). Returns {split: folder}.
   """
+  import time
+  deadline = time.monotonic() + seconds if seconds > 0 else None
   specs, unions = [], {}
   for split, count, per in (("train", n_train, train_views_per_scene),
                             ("val", 2 * n_eval, 8), ("test", 2 * n_eval, 8)):
     parts = family_parts(os.path.join(root, split), count)
     unions[split] = [p for _, p, n in parts if n > 0]
     cfg = ViewsConfig(size=size, views_per_scene=per)
-    specs += [FolderSpec(split, n, p, fam, size, seed, cfg) for fam, p, n in parts
+    train = split == "train"
+    specs += [FolderSpec(split, n, p, fam, size, seed, cfg,
+                         shards=4 * workers if train and deadline else 0,
+                         required=not (train and deadline))
+              for fam, p, n in parts
               if n > 0 and not os.path.isfile(os.path.join(p, "captions.json"))]
-  generate_many(specs, workers=workers)
+  specs.sort(key=lambda f: not f.required)
+  generate_many(specs, workers=workers, deadline=deadline)
   return {split: combine_folders(os.path.join(root, split), parts)
           for split, parts in unions.items()}
 
@@ -703,9 +761,11 @@ def main(argv=None) -> None:
   p.add_argument("--train-views-per-scene", type=int, default=16)
   p.add_argument("--workers", type=int, default=1)
   p.add_argument("--seed", type=int, default=0)
+  p.add_argument("--seconds", type=float, default=0.0,
+                 help="budget after which no further train shard starts (0: none)")
   a = p.parse_args(argv)
   out = make_split_folders(a.root, a.size, a.train, a.eval, a.train_views_per_scene,
-                           a.workers, a.seed)
+                           a.workers, a.seed, a.seconds)
   print(json.dumps({s: len(data.read_captions_json(f)["images"]) for s, f in out.items()}),
         flush=True)
 

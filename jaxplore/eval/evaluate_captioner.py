@@ -56,6 +56,9 @@ METRICS = ("BLEU-1", "BLEU-2", "BLEU-3", "BLEU-4", "METEOR", "ROUGE-L", "CIDEr-D
            "CLIP-S")
 COCO_METRICS = ("BLEU-1", "BLEU-2", "BLEU-3", "BLEU-4", "METEOR", "ROUGE-L", "CIDEr-D")
 NOCOCO_SUFFIX = "-nococo"
+# == eval.grounding.METRICS; not imported, so --rescore stays free of JAX (grounding's
+# synonym table comes from the scene catalog, which imports JAX).
+GROUNDING_METRICS = ("precision", "recall", "room_accuracy", "CHAIRi", "CHAIRs")
 ROW_KEYS = ("image_id", "caption", "references", "CIDEr-D", "CLIP-S")
 
 
@@ -363,7 +366,7 @@ def format_grounding(block: dict | None) -> list[str]:
     return []
   if not block.get("computed"):
     return [f"grounding n/a: {block.get('reason', '')}"]
-  from jaxplore.eval.grounding import METRICS as G
+  G = GROUNDING_METRICS
   lines = [f"grounding ({block['matcher']} matcher)  " + " ".join(f"{k:>13}" for k in G)]
   for name in ("captions", "blind", "references"):
     m = block[name]

@@ -20,7 +20,8 @@ Pipeline:
      it). The reward is host n-gram counting, so this phase is one host call per step.
      `scst.recall_weight` / `scst.hallucination_weight` add a grounding term from each
      train view's ground truth (`caption.train.grounded_reward_fn`: + recall of the relevant
-     objects, − one per named object that is not in view).
+     objects, − one per named object that is not in view); `scst.max_images` > 0 limits
+     SCST to the first train views (its CIDEr-D tables are built on the first SCST step).
   The step counter runs through both phases (SCST step s is global step xe.steps + s); the
   host loop is `train.loop.run`, which validates and checkpoints at the end of XE too.
 
@@ -258,6 +259,9 @@ def train(config: ml_collections.ConfigDict, workdir: str, progress: bool = True
   xe_update = make_xe_update(graphdef, xe_tx, config.batch_size, config.log_every,
                              xe_cfg.label_smoothing, mesh)
   scst_reward = []   # built on the first SCST step (host n-gram tables of the references)
+  # SCST draws from the first scst.max_images train views (0: all): the CIDEr-D tables of
+  # 24,000 views' references take longer to build than a short SCST phase runs.
+  n_scst = min(len(train_ds), int(config.scst.get("max_images", 0)) or len(train_ds))
 
   def train_call(state, step):
     if step < xe_steps:
@@ -267,7 +271,7 @@ def train(config: ml_collections.ConfigDict, workdir: str, progress: bool = True
     if phase_of(state) == "xe":   # SCST starts: its own optimiser
       state = dict(state, opt_state=scst_tx.init(state["params"]))
     if not scst_reward:
-      refs = ctrain.reference_ids(list(range(len(train_ds))), train_ds.captions, tokenizer)
+      refs = ctrain.reference_ids(list(range(n_scst)), train_ds.captions[:n_scst], tokenizer)
       reward = ctrain.cider_reward_fn(refs)
       if scst_cfg.recall_weight or scst_cfg.hallucination_weight:
         truths = _truths(train_ds)
@@ -276,12 +280,13 @@ def train(config: ml_collections.ConfigDict, workdir: str, progress: bool = True
                            f"ground truth, and {train_ds.root}/captions.json has no "
                            "'objects': use a `jaxplore data views` folder")
         reward = ctrain.grounded_reward_fn(
-            reward, tokenizer, {i: (t.visible, t.relevant) for i, t in enumerate(truths)},
+            reward, tokenizer,
+            {i: (t.visible, t.relevant) for i, t in enumerate(truths[:n_scst])},
             scst_cfg.recall_weight, scst_cfg.hallucination_weight)
       scst_reward.append(reward)
     k = jax.random.fold_in(k_scst, step)
-    idx = np.asarray(jax.random.choice(jax.random.fold_in(k, 1), len(train_ds),
-                                       (min(config.scst.batch_size, len(train_ds)),),
+    idx = np.asarray(jax.random.choice(jax.random.fold_in(k, 1), n_scst,
+                                       (min(config.scst.batch_size, n_scst),),
                                        replace=False))
     pick = lambda x: None if x is None else x[idx]
     p, o, m = ctrain.scst_step(graphdef, scst_tx, state["params"], state["opt_state"],

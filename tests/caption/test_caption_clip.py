@@ -127,3 +127,120 @@ def test_retrieval_recall_hand():
   # captions 0 and 1 retrieve the wrong image, caption 2 the right one; both images' best
   # caption belongs to the other image.
   assert r2["i2t_R@1"] == 0.0 and r2["t2i_R@1"] == pytest.approx(1 / 3)
+
+
+def _edit_hf(src, dst, config=None, tensors=None):
+  """A copy of the HF folder `src` in `dst` with config.json keys / tensors edited."""
+  import json
+  import os
+  from safetensors.numpy import load_file, save_file
+  os.makedirs(dst, exist_ok=True)
+  with open(os.path.join(src, "config.json")) as f:
+    cfg = json.load(f)
+  for path, v in (config or {}).items():
+    node = cfg
+    *head, leaf = path.split(".")
+    for k in head:
+      node = node[k]
+    node[leaf] = v
+  with open(os.path.join(dst, "config.json"), "w") as f:
+    json.dump(cfg, f)
+  t = load_file(os.path.join(src, "model.safetensors"))
+  for k, v in (tensors or {}).items():
+    if v is None:
+      t.pop(k)
+    else:
+      t[k] = v
+  save_file(t, os.path.join(dst, "model.safetensors"))
+  return dst
+
+
+def test_hf_loading_errors_name_the_tensor_and_the_config_key(tmp_path):
+  _tiny_hf(tmp_path / "hf", 49)
+  src = str(tmp_path / "hf")
+  extra = _edit_hf(src, str(tmp_path / "extra"), tensors={
+      "vision_model.encoder.layers.0.self_attn.gate.weight": np.zeros((4, 4), np.float32)})
+  with pytest.raises(ValueError, match=r"'vision_model\.encoder\.layers\.0\.self_attn\.gate"
+                                       r"\.weight' has no place in our CLIP"):
+    clip.load_hf_clip(extra)
+  fewer = _edit_hf(src, str(tmp_path / "fewer"), config={"text_config.num_hidden_layers": 1})
+  with pytest.raises(ValueError, match=r"'text_model\.encoder\.layers\.1\..*' is in layer 1, "
+                                       r"but config\.json's text_config\.num_hidden_layers is 1"):
+    clip.load_hf_clip(fewer)
+  more = _edit_hf(src, str(tmp_path / "more"), config={"vision_config.num_hidden_layers": 3})
+  with pytest.raises(ValueError, match=r"parameters are not in the checkpoint: "
+                                       r"vision_model\.encoder\.layers\.2\..*vision_config\."
+                                       r"num_hidden_layers asks for more layers"):
+    clip.load_hf_clip(more)
+  gone = _edit_hf(src, str(tmp_path / "gone"), tensors={"text_projection.weight": None})
+  with pytest.raises(ValueError, match=r"1 of our parameters are not in the checkpoint: "
+                                       r"text_projection\.weight"):
+    clip.load_hf_clip(gone)
+  wide = _edit_hf(src, str(tmp_path / "wide"), config={"vision_config.intermediate_size": 48})
+  with pytest.raises(ValueError, match=r"mlp\.fc1\.(weight|bias)' has shape \(64,( 32)?\) but "
+                                       r"config\.json builds \(48,( 32)?\): its vision_config\."
+                                       r"intermediate_size, vision_config\.hidden_size"):
+    clip.load_hf_clip(wide)
+
+
+def test_hf_logit_scale_is_not_capped_like_transformers(tmp_path):
+  # HF's CLIPModel multiplies by exp(logit_scale) without a cap; ours caps at 100 only for
+  # our own from-scratch runs (CLIPConfig.logit_scale_max), not for loaded HF weights.
+  torch, hf = _tiny_hf(tmp_path / "hf", 49)
+  with torch.no_grad():
+    hf.logit_scale.fill_(5.0)                      # exp(5) = 148 > 100
+  hf.save_pretrained(str(tmp_path / "hf"))
+  model, cfg = clip.load_hf_clip(str(tmp_path / "hf"))
+  assert cfg.logit_scale_max is None
+  x = np.random.default_rng(1).normal(size=(2, 32, 32, 3)).astype(np.float32)
+  ids = np.array([[1, 5, 7, 49, 0], [1, 3, 49, 0, 0]])
+  with torch.no_grad():
+    out = hf(input_ids=torch.tensor(ids), pixel_values=torch.tensor(x.transpose(0, 3, 1, 2)))
+  img, txt, scale = model(jnp.asarray(x), jnp.asarray(ids))
+  assert float(scale) == pytest.approx(np.exp(5.0), rel=1e-6)
+  np.testing.assert_allclose(scale * txt @ img.T, out.logits_per_text.numpy(), atol=1e-3)
+  # Our from-scratch CLIP keeps CLIP's cap at 100.
+  ours = clip.make_clip(clip.tiny_config())
+  ours.logit_scale[...] = jnp.float32(5.0)
+  assert float(ours.temperature()) == pytest.approx(100.0, rel=1e-6)
+
+
+def test_supervised_loss_by_hand():
+  # One view, two categories (logits 0 and 2, labels 1 and 0), three rooms (label 2).
+  lo, lr = clip.supervised_loss(jnp.array([[0.0, 2.0]]), jnp.array([[0.0, 0.0, 1.0]]),
+                                jnp.array([[1.0, 0.0]]), jnp.array([2]))
+  want_obj = (np.log(2.0) + np.log1p(np.exp(2.0))) / 2          # -log σ(0), -log(1 - σ(2))
+  assert float(lo) == pytest.approx(want_obj, rel=1e-6)
+  assert float(lr) == pytest.approx(np.log(2 + np.e) - 1, rel=1e-6)   # -log softmax[2]
+  # Unknown rooms (-1) are masked out; all unknown gives 0.
+  _, lr = clip.supervised_loss(jnp.zeros((2, 2)), jnp.zeros((2, 3)), jnp.zeros((2, 2)),
+                               jnp.array([-1, -1]))
+  assert float(lr) == 0.0
+
+
+def test_supervised_step_learns_the_head_and_no_recompile():
+  cfg = clip.tiny_config("vit", image_size=32)
+  import dataclasses
+  cfg = dataclasses.replace(cfg, object_classes=3, room_classes=2)
+  model = clip.make_clip(cfg)
+  tx = clip.make_clip_optimizer(lr=3e-3, weight_decay=0.0)
+  graphdef, params, rest, opt = clip.clip_train_state(model, tx)
+  images, ids = _toy_pairs()
+  objects = jnp.array([[1, 0, 0], [0, 1, 1], [1, 1, 0], [0, 0, 1]], jnp.float32)
+  rooms = jnp.array([0, 1, -1, 1], jnp.int32)
+  first = None
+  cache0 = clip.clip_train_step._cache_size()
+  for _ in range(15):
+    params, rest, opt, m = clip.clip_train_step(graphdef, tx, params, rest, opt, images, ids,
+                                                objects, rooms, supervision=1.0)
+    first = first or {k: float(v) for k, v in m.items()}
+  assert clip.clip_train_step._cache_size() == cache0 + 1
+  assert float(m["objects"]) < 0.5 * first["objects"] and float(m["rooms"]) < first["rooms"]
+  assert float(m["loss"]) == pytest.approx(
+      float(m["contrastive"] + m["objects"] + m["rooms"]), rel=1e-5)
+  lo, lr = nnx.merge(graphdef, params, rest).object_logits(
+      clip.image_features(graphdef, nnx.merge_state(params, rest), images).grid)
+  assert lo.shape == (4, 3) and lr.shape == (4, 2)
+  np.testing.assert_array_equal(np.asarray(lo > 0), np.asarray(objects) > 0)
+  with pytest.raises(ValueError, match="no object head"):
+    clip.make_clip(clip.tiny_config()).object_logits(jnp.zeros((1, 4, 32)))

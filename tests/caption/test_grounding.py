@@ -123,3 +123,8 @@ def test_matchers_agree_on_the_grammar_and_model_like_captions(views_folder):
   for k in range(5):
     m = g.grounding_metrics([refs[i][k] for i in ids], [truths[i] for i in ids], "synonyms")
     assert m["CHAIRs"] == 0.0 and m["precision"] in (None, 1.0)
+
+
+def test_evaluate_captioner_names_the_same_metrics():
+  from jaxplore.eval import evaluate_captioner as ev
+  assert ev.GROUNDING_METRICS == g.METRICS

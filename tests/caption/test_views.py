@@ -170,3 +170,64 @@ def test_bad_input():
     views.generate_views("dev", 1, "/nonexistent")
   with pytest.raises(ValueError, match="size"):
     views.ViewsConfig(size=4)
+
+
+def test_seeds_start_at_spread_apartments():
+  # The golden-ratio offsets: seed 0 keeps apartment 0; seeds 1 and 2 of a 100-apartment
+  # split start at 61 and 23 (a stride of 101 wrapped to 1: 15 of 16 apartments shared).
+  assert [views.scene_offset(s, 100) for s in range(4)] == [0, 61, 23, 85]
+  for n in (100, 1000, 37):
+    starts = [views.scene_offset(s, n) for s in range(6)]
+    for s in range(6):
+      for t in range(s + 1, min(s + 4, 6)):
+        gap = abs(starts[s] - starts[t])
+        assert min(gap, n - gap) >= int(0.14 * n), (n, s, t, starts)
+
+
+def test_different_seeds_show_different_apartments(tmp_path):
+  cfg = views.ViewsConfig(size=64, views_per_scene=1, candidates=1, screen_size=16)
+  seen = []
+  for seed in (0, 1, 2):
+    out = views.generate_views("val", 3, str(tmp_path / f"s{seed}"), size=64, seed=seed,
+                               config=cfg)
+    with open(os.path.join(out, "captions.json")) as f:
+      seen.append({im["scene"] for im in json.load(f)["images"]})
+  assert seen[0] == {"small/val/0", "small/val/1", "small/val/2"}
+  assert not (seen[0] & seen[1] or seen[0] & seen[2] or seen[1] & seen[2]), seen
+
+
+def test_generate_many_combine_and_both_families(folder, tmp_path):
+  # One pool for several folders writes each as generate_views does; a deadline keeps the
+  # shards done of optional folders; the union of both families interleaves them.
+  specs = [views.FolderSpec("train", COUNT, str(tmp_path / "a"), "small", 64, 0, CFG),
+           views.FolderSpec("train", COUNT, str(tmp_path / "b"), "small", 64, 0, CFG,
+                            shards=2, required=False)]
+  import time
+  a, b = views.generate_many(specs, workers=2, deadline=time.monotonic() + 1e6)
+  for out in (a, b):
+    with open(os.path.join(folder, "captions.json")) as f, \
+         open(os.path.join(out, "captions.json")) as g:
+      assert json.load(f)["images"] == json.load(g)["images"]
+  late = views.generate_many([views.FolderSpec(
+      "train", COUNT, str(tmp_path / "c"), "small", 64, 0, CFG, shards=2, required=False)],
+      workers=2, deadline=time.monotonic() - 1.0)[0]
+  # Past the deadline no optional shard starts except those already running: fewer views,
+  # each one the same view the full run has under its id.
+  with open(os.path.join(late, "captions.json")) as f:
+    cut = json.load(f)
+  with open(os.path.join(folder, "captions.json")) as f:
+    full = {im["id"]: im for im in json.load(f)["images"]}
+  assert len(cut["images"]) <= COUNT and all(full[im["id"]] == im for im in cut["images"])
+  with pytest.raises(ValueError, match="no captions.shard"):
+    views.merge_shards(str(tmp_path / "empty"), 2, missing_ok=True)
+  both = views.ensure_views(str(tmp_path / "both"), "val", 4, "both", 64, 0, 2)
+  assert len(both) == 4
+  with open(os.path.join(tmp_path / "both", "captions.json")) as f:
+    meta = json.load(f)
+  assert [im["scene"].split("/")[0] for im in meta["images"]] == ["small", "large"] * 2
+  assert [im["id"] for im in meta["images"]] == [0, 1, 2, 3]
+  assert sorted({a["image_id"] for a in meta["annotations"]}) == [0, 1, 2, 3]
+  small = data.load_caption_folder(str(tmp_path / "both" / "parts" / "small"))
+  assert both.captions[0] == small.captions[0] and both.captions[2] == small.captions[1]
+  with pytest.raises(ValueError, match="data.family='tiny'"):
+    views.ensure_views(str(tmp_path / "x"), "val", 4, "tiny", 64, 0)

@@ -21,7 +21,8 @@ from jaxplore.train import clip as clip_job
 from jaxplore.train import config as config_lib
 
 CLIP_TINY = "configs/clip/tiny.py"
-CAP_TINY = "configs/captioner/tiny.py"
+# The captioner that looks at tiny scale: its SCST steps use the grounding reward.
+CAP_TINY = "configs/captioner/look_tiny.py"
 
 
 @pytest.fixture(scope="module")
@@ -118,7 +119,8 @@ def test_clip_resume_then_nan_stops_and_keeps_last_good_checkpoint(views, clip_r
 def _cap_cfg(views, clip_workdir, *extra):
   return config_lib.load_config(CAP_TINY, [
       f"--config.clip_workdir={clip_workdir}", f"--config.data.train_dir={views['train']}",
-      f"--config.data.val_dir={views['val']}", "--config.scst.steps=2", *extra])
+      f"--config.data.val_dir={views['val']}", "--config.data.family=small",
+      "--config.scst.steps=2", *extra])
 
 
 @pytest.fixture(scope="module")
@@ -140,9 +142,16 @@ def test_captioner_xe_lowers_the_loss_then_scst_runs(cap_run):
   assert scst["train/scst_steps_per_s"] > 0 and scst["train/scst_first_call_s"] > 0
   assert [r["step"] for r in rows if "val/cider_d" in r] == [12, 24, 26]
   assert np.isfinite(summary["val/cider_d"]) and summary["val/cider_d"] >= 0
+  # Validation scores grounding too (the views' ground truth).
+  assert all(0.0 <= r["val/recall"] <= 1.0 and 0.0 <= r["val/chair_s"] <= 1.0
+             for r in rows if "val/cider_d" in r)
   ck = ckpt_lib.Checkpointer(workdir)
   assert ck.all_steps() == [12, 24, 26]
   assert ck.read_sidecar(24)["phase"] == "xe" and ck.read_sidecar(26)["phase"] == "scst"
+  side = ck.read_sidecar(26)
+  # The grounding-aware SCST reward of look_tiny.py; the CLIP named relative to this run.
+  assert side["scst"]["recall_weight"] == 0.5 and side["scst"]["hallucination_weight"] == 0.5
+  assert not os.path.isabs(side["clip_workdir"]) and side["clip_workdir"].startswith("..")
   assert os.path.getsize(f"{workdir}/curves.png") > 0
   ck.close()
 
@@ -168,6 +177,19 @@ def test_evaluate_reports_every_metric_and_no_coco_then_rescore_equals_it(
     assert isinstance(m[k], float) and np.isfinite(m[k]), k
   assert m["SPICE"] is None and "CoreNLP" in result["SPICE_reason"]
   assert 0.0 <= m["CLIP-S"] <= 2.5 and result["images"] == 8 and len(result["captions"]) == 8
+  # Grounding: the block is what eval.grounding gives on the rows' own captions and truth.
+  from jaxplore.eval import grounding
+  block = result["grounding"]
+  assert block["computed"] and "grounding" in printed and "blind" in printed
+  rows = result["captions"]
+  truths = [grounding.ViewTruth(frozenset(r["visible"]), frozenset(r["relevant"]), r["room"],
+                                r["scene"]) for r in rows]
+  assert grounding.grounding_metrics([r["caption"] for r in rows], truths,
+                                     block["matcher"]) == block["captions"]
+  assert block["references"]["CHAIRs"] == 0.0
+  assert block["CLIP-S margin"] == pytest.approx(block["CLIP-S"] - block["CLIP-S other view"])
+  assert block["CLIP-S"] == pytest.approx(m["CLIP-S"])
+  assert all(set(r["hallucinated"]) <= set(r["mentioned"]) for r in rows)
   direct = result
   part_path = str(tmp_path / "eval-val-beam2-nococo.json")
   with monkeypatch.context() as m:  # no Java on PATH: --no-coco must not need it
@@ -291,3 +313,175 @@ def test_model_config_compute_dtype():
   bad = config_lib.load_config("configs/captioner/tiny.py", ["--config.model.dtype=float16"])
   with pytest.raises(ValueError, match="model.dtype='float16'"):
     cap_job.model_config(bad, 100, 64)
+
+
+# ------------------------------------------------------------------ levers of the CLIP
+def test_view_labels_room_pools_and_hard_negative_batches(views, clip_run):
+  import jax
+  ds = data_lib.load_caption_folder(views["train"])
+  objects, rooms = clip_job.view_labels(ds)
+  with open(os.path.join(views["train"], "captions.json")) as f:
+    meta = json.load(f)["images"]
+  from jaxplore.scenes import catalog
+  names = [o.name for o in catalog.OBJECTS]
+  for r, im in enumerate(meta):
+    assert {names[k] for k in np.flatnonzero(objects[r])} == {o["category"]
+                                                               for o in im["objects"]}
+    assert rooms[r] == (catalog.ROOM_ID[im["room"]] if im["room"] else -1)
+  pool, count = clip_job.room_pools(np.array([2, 0, 2, -1, 2, 0], np.int32))
+  assert pool.shape == (len(catalog.ROOM_TYPES) + 1, 3)
+  assert list(pool[2]) == [0, 2, 4] and list(pool[0][:2]) == [1, 5] and count[-1] == 1
+  # A batch of 4 groups of 2: each group one room type, its views distinct.
+  fake = np.repeat(np.arange(4), 5).astype(np.int32)            # 20 views, 4 room types
+  pool, count = clip_job.room_pools(fake)
+  draw = jax.jit(clip_job.sample_batch, static_argnums=(1, 2, 3))
+  for seed in range(5):
+    idx = np.asarray(draw(jax.random.key(seed), 20, 8, 2, pool, count)).reshape(4, 2)
+    for g in idx:
+      assert fake[g[0]] == fake[g[1]] and g[0] != g[1]
+  uniform = np.asarray(clip_job.sample_batch(jax.random.key(0), 20, 8, 0))
+  assert len(set(uniform.tolist())) == 8
+
+
+def test_clip_with_supervision_and_hard_negatives_trains(views, tmp_path):
+  # configs/clip/look_tiny.py at the fixture's data and tiny widths: the head is trained and
+  # validated, and its sizes are in the sidecar (so load_clip rebuilds it).
+  cfg = config_lib.load_config("configs/clip/look_tiny.py", [
+      f"--config.data.train_dir={views['train']}", f"--config.data.val_dir={views['val']}",
+      "--config.data.family=small", "--config.total_steps=4", "--config.log_every=4",
+      "--config.eval_every=4", "--config.checkpoint_every=4", "--config.tensorboard=False",
+      "--config.hard_negatives=2", "--config.model.vision.hidden_size=32",
+      "--config.model.vision.intermediate_size=64", "--config.model.vision.num_layers=1",
+      "--config.model.text.hidden_size=32", "--config.model.text.intermediate_size=64",
+      "--config.model.text.num_layers=1", "--config.model.projection_dim=16"])
+  summary = clip_job.train(cfg, str(tmp_path / "clip"), progress=False)
+  for k in ("train/contrastive", "train/objects", "train/rooms"):
+    assert np.isfinite(summary[k]) and summary[k] > 0, k
+  for k in ("val/object_precision", "val/object_recall", "val/room_accuracy"):
+    assert 0.0 <= summary[k] <= 1.0, k
+  loaded = load_clip(str(tmp_path / "clip"))
+  assert loaded.config.object_classes == 30 and loaded.config.room_classes == 7
+  with pytest.raises(ValueError, match="hard_negatives=3 must be 0"):
+    clip_job.train(config_lib.load_config("configs/clip/look_tiny.py", [
+        "--config.hard_negatives=3"]), str(tmp_path / "bad"), progress=False)
+
+
+# ------------------------------------------------ moved runs and shipped weights (issue 19)
+def _ship_module():
+  import importlib.util
+  path = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(
+      __file__)))), "scripts", "ship_captioner.py")   # the repo's, from any cwd
+  spec = importlib.util.spec_from_file_location("ship_captioner", path)
+  mod = importlib.util.module_from_spec(spec)
+  spec.loader.exec_module(mod)
+  return mod
+
+
+def test_moved_runs_and_shipped_weights_work_from_anywhere(views, clip_run, cap_run, tmp_path,
+                                                          monkeypatch, capsys):
+  import shutil
+  from jaxplore import cli
+  from jaxplore.caption import live
+  from jaxplore.caption.load import clip_workdir_of, load_captioner
+  repo = os.getcwd()
+  # A training pair moved together (the sidecar names its CLIP relative to itself).
+  moved = tmp_path / "moved"
+  for src in (clip_run[0], cap_run[0]):
+    shutil.copytree(src, moved / os.path.basename(src))
+  cap_dir = str(moved / os.path.basename(cap_run[0]))
+  elsewhere = tmp_path / "elsewhere"
+  elsewhere.mkdir()
+  monkeypatch.chdir(elsewhere)
+  assert clip_workdir_of(cap_dir, load_captioner(cap_dir).sidecar) == str(
+      moved / os.path.basename(clip_run[0]))
+  # Shipped: parameters only, its CLIP inside, loads from another folder and cwd.
+  ship = _ship_module()
+  manifest = ship.ship(cap_dir, clip_workdir_of(cap_dir, load_captioner(cap_dir).sidecar),
+                       str(tmp_path / "ship" / "captioner"), "test", "cpu")
+  assert manifest["captioner_step"] == 26 and manifest["phase"] == "scst"
+  raw = ckpt_lib.Checkpointer(str(tmp_path / "ship" / "captioner"), create=False).restore_raw()
+  assert raw and all(p.startswith("params/") for p in raw)      # no optimiser state
+  parts = ship.pack(str(tmp_path / "ship" / "captioner"), str(tmp_path / "out" / "c.tar"))
+  assert all(os.path.getsize(p) <= ship.PART_BYTES for p in parts)
+  installed = ship.unpack(str(tmp_path / "out"), str(tmp_path / "clone" / "weights" / "cap"))
+  shutil.rmtree(tmp_path / "ship")
+  shutil.rmtree(moved)                                 # nothing outside the folder is needed
+  monkeypatch.chdir(tmp_path)
+  cap = live.LiveCaptioner(os.path.relpath(installed), batch=2)
+  assert cap.trained_size == cap.image_size == 64
+  assert cap.resolution_note(64) is None and "resized to 64x64" in cap.resolution_note(128)
+  assert len(cap(np.zeros((3, 128, 128, 3), np.uint8))) == 3
+  assert ckpt_lib.files_over_limit(installed) == []
+  rc = cli.main(["evaluate", "captioner", "--checkpoint", os.path.relpath(installed),
+                 "--no-coco", "--split", "val", "--data", views["val"], "--max-images", "4",
+                 "--beam", "1"])
+  assert rc == 0 and "grounding" in capsys.readouterr().out
+  refreshed = ship.refresh(installed, installed)            # the eval just written there
+  assert any(k.startswith("eval-val") for k in refreshed["captioner_eval"])
+  with open(os.path.join(installed, "README.md")) as f:
+    assert "eval-val-beam1-nococo" in f.read()
+  monkeypatch.chdir(repo)
+
+
+def test_cli_reports_every_broken_weight_or_data_in_one_line(views, cap_run, tmp_path, capsys):
+  import shutil
+  from jaxplore import cli
+  from jaxplore.caption import tokenizer as tok_lib
+  src = cap_run[0]
+
+  def copy(name):
+    dst = tmp_path / name
+    shutil.copytree(src, dst)
+    return dst
+
+  step_dir = lambda d: d / "checkpoints" / "26"                       # noqa: E731
+  cases = {}
+  cases["missing"] = tmp_path / "no-such-run"
+  (tmp_path / "empty").mkdir()
+  cases["empty"] = tmp_path / "empty"
+  d = copy("sidecar")
+  meta = step_dir(d) / "sidecar" / "metadata"
+  side = json.loads(meta.read_text())
+  del side["tokenizer"]
+  meta.write_text(json.dumps(side))
+  cases["sidecar"] = d
+  d = copy("notok")
+  shutil.rmtree(d / "tokenizer")
+  cases["notok"] = d
+  d = copy("badtok")
+  (d / "tokenizer" / "tokenizer.json").write_text("{")
+  cases["badtok"] = d
+  d = copy("sizetok")
+  shutil.rmtree(d / "tokenizer")
+  caps = [c for cs in data_lib.load_caption_folder(views["val"]).captions[:2] for c in cs]
+  tok_lib.save_tokenizer(tok_lib.train_tokenizer(caps, 60), str(d / "tokenizer"))
+  cases["sizetok"] = d
+  d = copy("damaged")
+  for root, _, files in os.walk(step_dir(d) / "state"):
+    for f in files:
+      if f != "commit_success.txt":
+        with open(os.path.join(root, f), "r+b") as fh:
+          fh.truncate(7)
+  cases["damaged"] = d
+  d = copy("noclip")
+  side = json.loads((step_dir(d) / "sidecar" / "metadata").read_text())
+  (step_dir(d) / "sidecar" / "metadata").write_text(json.dumps(dict(side, clip_workdir="../x")))
+  cases["noclip"] = d
+  expect = {"missing": "no such folder", "empty": "no checkpoint", "sidecar": "lacks 'tokenizer'",
+            "notok": "no tokenizer.json", "badtok": "damaged", "sizetok": "vocabulary",
+            "damaged": "damaged", "noclip": "does not exist"}
+  for name, path in cases.items():
+    rc = cli.main(["evaluate", "captioner", "--checkpoint", str(path), "--no-coco",
+                   "--data", views["val"], "--max-images", "2"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2, (name, err)
+    assert len(err.splitlines()) == 1 and expect[name] in err and "Fix" in err, (name, err)
+    assert str(tmp_path) in err, (name, err)
+  assert not (tmp_path / "no-such-run").exists() and os.listdir(tmp_path / "empty") == []
+  # A data folder without captions.json.
+  (tmp_path / "nodata").mkdir()
+  rc = cli.main(["evaluate", "captioner", "--checkpoint", src, "--no-coco",
+                 "--data", str(tmp_path / "nodata")])
+  err = capsys.readouterr().err.strip()
+  assert rc == 2 and len(err.splitlines()) == 1 and "no captions.json" in err, err
+  assert "jaxplore data views" in err
