@@ -181,6 +181,31 @@ def _evaluate_captioner(a):
   print(ev.format_table(result))
 
 
+def _options(cls, a):
+  """The frozen Options dataclass `cls` of a bench from the parsed flags `a`: each field
+  from the Namespace attribute of its name (lists, e.g. the --config.KEY overrides, become
+  tuples). Library code takes the typed Options, never the Namespace."""
+  import dataclasses
+  names = [f.name for f in dataclasses.fields(cls)]
+  missing = [n for n in names if not hasattr(a, n)]
+  if missing:
+    raise TypeError(f"{cls.__module__}.{cls.__qualname__}: no parsed flag for {missing}")
+  values = {n: getattr(a, n) for n in names}
+  return cls(**{n: tuple(v) if isinstance(v, list) else v for n, v in values.items()})
+
+
+def _bench(name: str):
+  """The `bench NAME` command: bench.NAME.main(its Options from the parsed flags)."""
+  def run(a):
+    import importlib
+    module = importlib.import_module(f"jaxplore.bench.{name}")
+    return module.main(_options(module.Options, a))
+  return run
+
+
+_bench_navigator = _bench("navigator")   # accepts --config.KEY=VALUE overrides
+
+
 def main(argv=None):
   p = argparse.ArgumentParser(prog="jaxplore", description=__doc__)
   sub = p.add_subparsers(dest="command", required=True)
@@ -404,7 +429,7 @@ def main(argv=None):
   be.add_argument("--peer-threads", type=int, default=0, help="rollout threads (0 = all cores)")
   be.add_argument("--csv", default=None, help="append rows to this CSV")
   be.add_argument("--json", action="store_true", help="print machine-readable results")
-  be.set_defaults(fn=lambda a: __import__("jaxplore.bench.env", fromlist=["main"]).main(a))
+  be.set_defaults(fn=_bench("env"))
   bn = bsub.add_parser("navigator", help="end-to-end navigator training frames/s by stage "
                        "(env, mapping, navigator, rewards, PPO), compile time apart")
   bn.add_argument("--batch", default="16,64", help="comma-separated batch sizes (envs)")
@@ -414,7 +439,8 @@ def main(argv=None):
   bn.add_argument("--mapper", default="auto",
                   help="mapping pipeline: auto (weights/mapper), scan-match, none or DIR")
   bn.add_argument("--config", default="configs/navigator/default.py",
-                  help="navigator config (its reward, grid, planner, PPO settings)")
+                  help="navigator config (its reward, grid, planner, PPO settings); "
+                  "--config.KEY=VALUE overrides its keys")
   bn.add_argument("--calls", type=int, default=2, help="timed calls per point")
   bn.add_argument("--devices", default="",
                   help="scaling mode (bench.scaling): comma-separated device counts, e.g. "
@@ -426,8 +452,7 @@ def main(argv=None):
   bn.add_argument("--profile-calls", type=int, default=1, help="traced calls per point")
   bn.add_argument("--csv", default=None, help="append rows to this CSV")
   bn.add_argument("--json", action="store_true", help="print machine-readable results")
-  bn.set_defaults(fn=lambda a: __import__("jaxplore.bench.navigator",
-                                          fromlist=["main"]).main(a))
+  bn.set_defaults(fn=_bench_navigator, overrides=[])
   bp = bsub.add_parser("planner", help="plans/s of the on-device planner vs scikit-fmm and "
                        "pyastar2d on the same apartment problems")
   bp.add_argument("--batch", default="1,64,1024", help="comma-separated batch sizes (plans)")
@@ -445,7 +470,7 @@ def main(argv=None):
   bp.add_argument("--seed", type=int, default=0, help="seed of the agent and goal cells")
   bp.add_argument("--csv", default=None, help="append rows to this CSV")
   bp.add_argument("--json", action="store_true", help="print machine-readable results")
-  bp.set_defaults(fn=lambda a: __import__("jaxplore.bench.planner", fromlist=["main"]).main(a))
+  bp.set_defaults(fn=_bench("planner"))
   bm = bsub.add_parser("mapper", help="frames/s + MFU: mapping inference and its train step")
   bm.add_argument("--batch", default="1,16,256", help="comma-separated batch sizes")
   bm.add_argument("--steps", type=int, default=20, help="timed steps per measurement")
@@ -460,7 +485,7 @@ def main(argv=None):
   bm.add_argument("--profile", default=None,
                   help="trace each point into this folder and print its device-time breakdown")
   bm.add_argument("--profile-calls", type=int, default=3, help="traced calls per point")
-  bm.set_defaults(fn=lambda a: __import__("jaxplore.bench.mapper", fromlist=["main"]).main(a))
+  bm.set_defaults(fn=_bench("mapper"))
   bc = bsub.add_parser("captioner", help="tokens/s + MFU of the XE train step; captions/s "
                        "of greedy and beam decoding")
   bc.add_argument("--batch", default="1,64,1024", help="comma-separated batch sizes (captions)")
@@ -490,21 +515,20 @@ def main(argv=None):
                   help="scaling mode (bench.scaling): XE train tokens/s on each of these "
                   "device counts, e.g. 1,2,4,8; --batch is then per device, rows go to "
                   "benchmarks/results/scaling.csv (or --csv)")
-  bc.set_defaults(fn=lambda a: __import__("jaxplore.bench.captioner",
-                                          fromlist=["main"]).main(a))
+  bc.set_defaults(fn=_bench("captioner"))
 
   a, unknown = p.parse_known_args(argv)
   if unknown:
     if getattr(a, "fn", None) not in (_explore, _train_mapper, _train_clip,
                                       _train_captioner, _train_navigator,
-                                      _evaluate_episodes) or any(
+                                      _evaluate_episodes, _bench_navigator) or any(
         not u.startswith("--config.") for u in unknown):
       p.error(f"unrecognized arguments: {' '.join(unknown)}")
     a.overrides = unknown
   try:
-    if a.command in ("train", "evaluate", "bench"):
+    if a.command in ("train", "evaluate", "bench") and not getattr(a, "rescore", None):
       # Several processes (hosts) when the coordinator variables ask for it; before any
-      # JAX computation (jaxplore.parallel).
+      # JAX computation (jaxplore.parallel). A --rescore runs no JAX, and imports none.
       from jaxplore import parallel
       parallel.initialize()
     a.fn(a)

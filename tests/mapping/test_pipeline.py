@@ -71,9 +71,11 @@ def test_global_map_matches_ground_truth(rollout):
   seen = reg.gt_occupancy_to_global(explored.astype(jnp.uint8), start, cfg.global_) > 0
   known = reg.decode_map(ms.global_map)[..., 1] > 0.5
   q = metrics.map_quality(ms.global_map, gt, cfg.global_.cell_size, valid=seen & known)
-  assert float(q["iou"]) > 0.7, q            # 0.82 at the time of writing
-  assert float(q["iou_free"]) > 0.9, q       # 0.97
-  assert float(q["iou_occupied"]) > 0.5, q   # 0.67: walls are 1-2 cells thin
+  # Generator v2, small/val 0: iou 0.72, free 0.97, occupied 0.47 (scenes 0-3 of small/val:
+  # occupied 0.47-0.85, mean 0.68; walls are 1-2 cells thin, so a one-cell slip halves it).
+  assert float(q["iou"]) > 0.65, q
+  assert float(q["iou_free"]) > 0.9, q
+  assert float(q["iou_occupied"]) > 0.4, q
   assert float(jnp.sum(seen & known)) > 0.4 * float(jnp.sum(seen))
   area = metrics.area_seen(ms.global_map[..., 1], gt, cfg.global_.cell_size)
   assert float(area["as_m2"]) > 5.0

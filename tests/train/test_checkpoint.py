@@ -100,22 +100,22 @@ def test_data_files_stay_under_the_repo_limit(tmp_path):
 
 
 def test_loading_a_checkpoint_of_another_kind_names_the_right_workdir(tmp_path):
-  from jaxplore.caption.load import load_captioner, load_clip
+  from jaxplore.caption.load import WeightsError, load_captioner, load_clip
   ck = ckpt_lib.Checkpointer(str(tmp_path))
   ck.save(1, {"params": {"w": np.zeros(2, np.float32)}}, {"kind": "jaxplore.mapper+pose"})
   ck.close()
-  with pytest.raises(ckpt_lib.CheckpointMismatchError,
+  with pytest.raises(WeightsError,
                      match=r"'jaxplore.mapper\+pose' checkpoint, not a CLIP.*jaxplore train clip"):
     load_clip(str(tmp_path))
-  with pytest.raises(ckpt_lib.CheckpointMismatchError,
-                     match=r"not a captioner.*jaxplore train captioner"):
+  with pytest.raises(WeightsError, match=r"not a captioner.*jaxplore train captioner"):
     load_captioner(str(tmp_path))
 
 
 def test_no_library_module_imports_the_training_jobs():
-  # Inference lives with the models (mapping.load, caption.load): only train/ and the CLI
-  # import train/, and jaxplore/checkpoint.py imports nothing of jaxplore (ast, not grep:
-  # command names such as `jaxplore train mapper` in messages are not imports).
+  # Inference lives with the models (mapping.load, caption.load): only train/, the CLI and
+  # the benches (bench/navigator and bench/scaling time the training iteration) import
+  # train/, and jaxplore/checkpoint.py imports nothing of jaxplore (ast, not grep: command
+  # names such as `jaxplore train mapper` in messages are not imports).
   import ast
   root = os.path.dirname(os.path.dirname(os.path.abspath(ckpt_lib.__file__)))
   offenders = []
@@ -131,7 +131,9 @@ def test_no_library_module_imports_the_training_jobs():
       mods += [a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names]
       if rel == os.path.join("jaxplore", "checkpoint.py"):
         offenders += [(rel, m) for m in mods if m.split(".")[0] == "jaxplore"]
-      elif not (rel.startswith(os.path.join("jaxplore", "train")) or rel == "jaxplore/cli.py"):
+      elif not (rel.startswith(os.path.join("jaxplore", "train"))
+                or rel.startswith(os.path.join("jaxplore", "bench"))
+                or rel == "jaxplore/cli.py"):
         offenders += [(rel, m) for m in mods if m == "jaxplore.train"
                       or m.startswith("jaxplore.train.")]
   assert not offenders, offenders
