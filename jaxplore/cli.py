@@ -245,8 +245,8 @@ def main(argv=None):
   e.add_argument("--speaker", default=None, metavar="NAME[:THRESHOLD]",
                  help="the speaker policy that decides when to caption (speaker.parse_speaker: "
                       "always, depth:2.0, objects:1, activation:VALUE, novelty, "
-                      "novelty:min_new=1,min_depth=1.0; default: the best by ED-S in "
-                      "benchmarks/results/table34.csv)")
+                      "novelty:min_new=1,min_depth=1.0, verified; default: verified (its "
+                      "family preset), or depth:1.0 when there is no captioner)")
   e.set_defaults(fn=_explore, overrides=[])
 
   s = sub.add_parser("scene", help="write an apartment's floor plan and rendered views")
@@ -349,7 +349,7 @@ def main(argv=None):
   em.set_defaults(fn=_evaluate_mapper)
 
   en = evsub.add_parser("navigator", help="Table 1 of a trained navigator or a baseline: "
-                        "IoU, Acc, AS, %AS over whole episodes (eval/navigator.py)")
+                        "IoU, Acc, AS, %%AS over whole episodes (eval/navigator.py)")
   en.add_argument("--checkpoint", required=True, metavar="DIR|frontier|random|scripted",
                   help="a `jaxplore train navigator` workdir (or weights/navigator), or a "
                        "baseline: frontier, random (goals) or scripted (depth explorer)")

@@ -264,6 +264,12 @@ def explore(cfg: ExploreConfig) -> dict:
       map_iou=round(mm["q"]["iou"], 4), map_iou_free=round(mm["q"]["iou_free"], 4),
       map_iou_occupied=round(mm["q"]["iou_occupied"], 4),
       map_acc_m2=round(mm["q"]["acc_m2"], 3),
+      # Cells the map calls free / occupied beyond the apartment's footprint (behind its
+      # outer walls): what a planner must not trust (mapping.metrics.map_quality).
+      map_outside_free_m2=round(mm["q"]["outside_free_m2"], 3),
+      map_outside_occupied_m2=round(mm["q"]["outside_occupied_m2"], 3),
+      map_outside_free_percent=round(mm["q"]["outside_free_pct"], 2),
+      map_iou_window=round(mm["q"]["iou_window"], 4),
       map_iou_in_seen_area=round(mm["q_seen"]["iou"], 4),
       map_as_m2=round(mm["area"]["as_m2"], 3), map_as_percent=round(mm["area"]["as_pct"], 2),
       map_belief_explored_m2=round(mm["belief"]["as_m2"], 3),

@@ -3,7 +3,7 @@
 #   mapper  in the background: `jaxplore train mapper --config configs/mapper/half.py` under
 #           a wall-clock budget (MAPPER_SECONDS), the weights shipped with
 #           scripts/ship_mapper.py (parameters only, split for transfer) and
-#           scripts/eval_mapper.py on small/val. (How weights/mapper/ was made.)
+#           `jaxplore evaluate mapper` on small/val. (How weights/mapper/ was made.)
 #   bench   `jaxplore bench mapper` of the shipped configuration (width 0.5, bf16: the scan
 #           matcher, the neural pipeline, the train step, and the last two without the
 #           scan matcher: what it costs on the GPU) and `jaxplore bench captioner` of
@@ -78,7 +78,7 @@ if has mapper; then
         --command "$TRAIN" >> "$OUT/mapper.log" 2>&1
     tar -C /tmp/ship -cf /tmp/mapper.tar mapper && split -b 15M /tmp/mapper.tar "$OUT/mapper.tar."
     XLA_PYTHON_CLIENT_MEM_FRACTION=0.35 timeout $(( EVAL_UNTIL - SECONDS )) python3 \
-        scripts/eval_mapper.py --checkpoint /tmp/ship/mapper --family small --episodes 4 \
+        -m jaxplore.cli evaluate mapper --checkpoint /tmp/ship/mapper --family small --episodes 4 \
         --steps 1000 --pose-estimator scan-match --csv "$OUT/mapper_eval.csv" \
         > "$OUT/mapper_eval.log" 2>&1
   ) &

@@ -14,8 +14,8 @@ to the CLIP's input size on device by `resize_frames` (antialiased bicubic, the 
 the same pixels.
 
 Resolution: a captioner is trained on views rendered at its run's `data.size` and read by its
-CLIP at `image_size` (the same side in every recipe: 128 for the shipped weights, the agent's
-camera). `trained_size` is that side; the agent's frames are resized to `image_size`
+CLIP at `image_size` (the same side in every recipe: 64 for today's shipped CPU weights, 128 for the GPU
+recipe scripts/gpu_captioner.sh, the agent's camera). `trained_size` is that side; the agent's frames are resized to `image_size`
 (`resize_frames`), so for a model trained at the camera's resolution they go in untouched,
 rendered exactly as its training views were. A model trained at another side (e.g. the old
 64x64 CPU weights) sees resized frames, and `resolution_note(camera_side)` says so.

@@ -1,4 +1,4 @@
-"""The one host loop of every training job (mapper, CLIP, captioner; the navigator's next).
+"""The one host loop of every training job (mapper, CLIP, captioner, navigator).
 
     summary = loop.run(loop.Job(name="clip", workdir=..., config=config, total_steps=...,
                                 log_every=..., eval_every=..., checkpoint_every=...,
