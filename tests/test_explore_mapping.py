@@ -1,5 +1,4 @@
 """`jaxplore explore` maps inside its rollout; `jaxplore bench mapper` runs on CPU."""
-import argparse
 import glob
 import json
 import math
@@ -50,10 +49,10 @@ def test_bench_mapper_runs_on_cpu(tmp_path):
   # donated state through it), then the rows are the same.
   # One train mode only: the cost-volume "train" step compiles for 30 s here and
   # tests/mapping/test_train.py already trains that pipeline.
-  rows = bench.main(argparse.Namespace(batch="1", steps=1, width=0.125,
-                                       modes="geometric,scan-match,neural,neural-cnn,train-cnn",
-                                       dtype="float32", csv=csv_path, json=False,
-                                       profile=prof, profile_calls=1))
+  rows = bench.main(bench.Options(batch="1", steps=1, width=0.125,
+                                  modes="geometric,scan-match,neural,neural-cnn,train-cnn",
+                                  dtype="float32", csv=csv_path, json=False,
+                                  profile=prof, profile_calls=1))
   assert [r["mode"] for r in rows] == ["geometric", "scan-match", "neural", "neural-cnn",
                                        "train-cnn"]
   for r in rows:
@@ -62,6 +61,9 @@ def test_bench_mapper_runs_on_cpu(tmp_path):
     assert r["flops_per_frame"] > 0   # XLA counts on CPU (bench.common.xla_flops)
     assert r["mfu"] is None and "MFU" in r["mfu_note"]   # CPU: no peak in the table
     assert r["commit"] and r["device"]
+    assert r["command"] == ("jaxplore bench mapper --batch=1 --steps=1 --width=0.125 "
+                            "--modes=geometric,scan-match,neural,neural-cnn,train-cnn "
+                            "--dtype=float32")
   geometric, scan, neural, neural_cnn, train_cnn = (r["flops_per_frame"] for r in rows)
   assert scan > geometric and neural > geometric   # the cost volume is extra work
   # Without the cost volume the same pipeline counts fewer FLOPs; backward is extra work.

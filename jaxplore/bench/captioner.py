@@ -41,6 +41,7 @@ from flax import nnx
 
 from jaxplore.bench import common
 from jaxplore.bench import profile as profile_lib
+from jaxplore.bench import scaling
 from jaxplore.caption import captioner as cap_lib
 from jaxplore.caption import decode as decode_lib
 from jaxplore.caption import train as ctrain
@@ -194,40 +195,112 @@ def _size_name(cfg) -> str:
   return "custom"
 
 
-def main(a) -> list[dict]:
-  if getattr(a, "devices", None):   # the scaling mode: 1..N devices, --batch per device
-    from jaxplore.bench import scaling
-    return scaling.captioner(a)
-  batches = [int(b) for b in str(a.batch).split(",") if b.strip()]
-  if not batches or min(batches) < 1:
-    raise ValueError(f"--batch={a.batch!r} must list positive batch sizes, e.g. 1,64,1024")
-  if a.steps < 1:
-    raise ValueError(f"--steps={a.steps} must be >= 1")
-  if getattr(a, "profile", None) and a.profile_calls < 1:
-    raise ValueError(f"--profile-calls={a.profile_calls} must be >= 1")
-  if a.beam < 2:
-    raise ValueError(f"--beam={a.beam} must be >= 2 (mode greedy is beam 1)")
-  if a.tokens < 1 or a.feature_dim < 1 or a.max_len < 1 or a.vocab < 4:
-    raise ValueError("--tokens, --feature-dim, --max-len must be >= 1 and --vocab >= 4")
-  modes = [m for m in str(a.modes).split(",") if m]
-  bad = [m for m in modes if m not in MODES]
-  if bad:
-    raise ValueError(f"--modes: unknown {bad}; choose from {','.join(MODES)}")
-  graphdef, params, cfg = make_model(a.size, a.vocab, a.feature_dim, a.max_len, a.dtype,
-                                     a.d_model, a.heads, a.layers)
+DTYPES = ("float32", "bfloat16")
+# The preset overrides: 0 keeps the preset's value, and is left out of the CSV's command.
+PRESET_OVERRIDES = ("d_model", "heads", "layers")
+
+
+@dataclasses.dataclass(frozen=True)
+class Options:
+  """The flags of `jaxplore bench captioner` (same names and defaults).
+
+  Attributes:
+    batch: comma-separated batch sizes, captions per call (per device with `devices`).
+    steps: timed calls per measurement.
+    modes: comma-separated subset of MODES (train, greedy, beam).
+    size: the paper's captioner preset, 'tiny', 'small' or 'base' (caption.captioner.SIZES).
+    dtype: compute dtype, 'float32' or 'bfloat16' (parameters stay float32).
+    beam: beam size K of mode beam, >= 2.
+    tokens: visual tokens N per image (49 = a ViT-B/32 CLIP's 7x7 grid at 224 px).
+    feature_dim: visual feature width F.
+    max_len: caption length, tokens.
+    vocab: vocabulary size V, >= 4.
+    d_model: override the preset's width (0: keep).
+    heads: override the preset's attention heads (0: keep).
+    layers: override the preset's decoder layers (0: keep; the encoder has 3).
+    csv: append the rows to this CSV file (None: no file; the scaling mode's default).
+    json: print the rows as JSON.
+    profile: trace each point into this folder and print its device-time breakdown
+      (None: no trace).
+    profile_calls: traced calls per point (>= 1 with profile).
+    devices: '' (one device), or the scaling mode's comma-separated device counts,
+      e.g. '1,2,4,8' (`bench.scaling`: XE train tokens/s on each).
+  """
+  batch: str = "1,64,1024"
+  steps: int = 10
+  modes: str = "train,greedy,beam"
+  size: str = "tiny"
+  dtype: str = "float32"
+  beam: int = 3
+  tokens: int = 49
+  feature_dim: int = 768
+  max_len: int = 24
+  vocab: int = 4000
+  d_model: int = 0
+  heads: int = 0
+  layers: int = 0
+  csv: str | None = None
+  json: bool = False
+  profile: str | None = None
+  profile_calls: int = 3
+  devices: str = ""
+
+  def __post_init__(self):
+    common.batch_sizes(self.batch, example="1,64,1024")
+    if self.steps < 1:
+      raise ValueError(f"--steps={self.steps} must be >= 1")
+    if self.profile and self.profile_calls < 1:
+      raise ValueError(f"--profile-calls={self.profile_calls} must be >= 1")
+    if self.beam < 2:
+      raise ValueError(f"--beam={self.beam} must be >= 2 (mode greedy is beam 1)")
+    if self.tokens < 1 or self.feature_dim < 1 or self.max_len < 1 or self.vocab < 4:
+      raise ValueError("--tokens, --feature-dim, --max-len must be >= 1 and --vocab >= 4")
+    if self.size not in cap_lib.SIZES:
+      raise ValueError(f"--size {self.size!r}: choose one of {', '.join(cap_lib.SIZES)}")
+    if self.dtype not in DTYPES:
+      raise ValueError(f"--dtype={self.dtype!r} must be one of {', '.join(DTYPES)}")
+    for flag, v in (("d-model", self.d_model), ("heads", self.heads), ("layers", self.layers)):
+      if v < 0:
+        raise ValueError(f"--{flag}={v} must be >= 0 (0: keep the preset's)")
+    bad = [m for m in self.mode_list if m not in MODES]
+    if bad:
+      raise ValueError(f"--modes: unknown {bad}; choose from {','.join(MODES)}")
+    if self.devices:
+      scaling.parse_devices(self.devices)
+
+  @property
+  def batches(self) -> list[int]:
+    """The batch sizes of `batch`, [int]."""
+    return common.batch_sizes(self.batch)
+
+  @property
+  def mode_list(self) -> list[str]:
+    """The modes of `modes`, in the order given."""
+    return [m for m in str(self.modes).split(",") if m]
+
+
+def main(opts: Options) -> list[dict]:
+  """Runs `jaxplore bench captioner` (the scaling mode with opts.devices); returns the rows
+  (also appended to opts.csv)."""
+  if opts.devices:   # the scaling mode: 1..N devices, --batch per device
+    return scaling.captioner(opts)
+  batches, modes = opts.batches, opts.mode_list
+  graphdef, params, cfg = make_model(opts.size, opts.vocab, opts.feature_dim, opts.max_len,
+                                     opts.dtype, opts.d_model, opts.heads, opts.layers)
   n_params = sum(x.size for x in jax.tree.leaves(params))
   print(f"captioner {_size_name(cfg)}: d {cfg.d_model}, {cfg.num_heads} heads, "
         f"{cfg.enc_layers}+{cfg.dec_layers} layers, {n_params / 1e6:.1f} M parameters, "
-        f"{cfg.dtype}; features {a.tokens} x {cfg.feature_dim}; {cfg.max_len} tokens",
+        f"{cfg.dtype}; features {opts.tokens} x {cfg.feature_dim}; {cfg.max_len} tokens",
         flush=True)
   def measure(mode, b):
     prof = profile_lib.point_profiler(
-        getattr(a, "profile", None), getattr(a, "profile_calls", 0), bench="captioner",
-        mode=mode, batch=b, config=f"size={_size_name(cfg)} d={cfg.d_model} {cfg.dtype}")
+        opts.profile, opts.profile_calls, bench="captioner", mode=mode, batch=b,
+        config=f"size={_size_name(cfg)} d={cfg.d_model} {cfg.dtype}")
     if mode == "train":
-      r = measure_train(graphdef, params, cfg, b, a.steps, a.tokens, prof)
+      r = measure_train(graphdef, params, cfg, b, opts.steps, opts.tokens, prof)
     else:
-      r = measure_decode(mode, graphdef, params, cfg, b, a.steps, a.tokens, a.beam, prof)
+      r = measure_decode(mode, graphdef, params, cfg, b, opts.steps, opts.tokens, opts.beam,
+                         prof)
     return dict(r, params=n_params)
 
   def line(r):
@@ -240,9 +313,8 @@ def main(a) -> list[dict]:
   rows = common.sweep(modes, batches, measure, line,
                       f"{'mode':>6} {'B':>5} {'captions/s':>11} {'tokens/s':>11} {'ms/step':>9} "
                       f"{'compile s':>9} {'GFLOP/step':>10} {'TFLOP/s':>8} {'MFU':>7}")
-  keys = ("batch", "steps", "modes", "size", "dtype", "beam", "tokens", "feature_dim",
-          "max_len", "vocab", "d_model", "heads", "layers")
-  command = "jaxplore bench captioner " + " ".join(
-      f"--{k.replace('_', '-')}={getattr(a, k)}" for k in keys
-      if hasattr(a, k) and not (k in ("d_model", "heads", "layers") and not getattr(a, k)))
-  return common.finish(rows, command, a.csv, a.json)
+  command = common.command(
+      "captioner", opts, ("batch", "steps", "modes", "size", "dtype", "beam", "tokens",
+                          "feature_dim", "max_len", "vocab", *PRESET_OVERRIDES),
+      omit=lambda k, v: k in PRESET_OVERRIDES and not v)
+  return common.finish(rows, command, opts.csv, opts.json)

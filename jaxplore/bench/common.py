@@ -3,11 +3,12 @@ XLA's FLOP count with the peak table that turns it into MFU."""
 from __future__ import annotations
 
 import csv
+import dataclasses
 import datetime
 import json
 import os
 import subprocess
-from typing import Callable
+from typing import Any, Callable, Sequence
 
 # Peak dense bf16 FLOP/s per device kind (vendor datasheets, without sparsity). Matched by
 # substring of `device.device_kind`, first hit wins (so PCIe before the SXM default).
@@ -32,6 +33,38 @@ def commit() -> str:
                                    stderr=subprocess.DEVNULL).strip()
   except Exception:
     return "unknown"
+
+
+def batch_sizes(text: str, flag: str = "--batch", example: str = "1,64,1024") -> list[int]:
+  """'1,64,1024' -> [1, 64, 1024]: a comma-separated list of positive integers.
+
+  Raises:
+    ValueError: empty, not integers, or not all >= 1 (the message names `flag`).
+  """
+  try:
+    sizes = [int(b) for b in str(text).split(",") if b.strip()]
+  except ValueError:
+    sizes = []
+  if not sizes or min(sizes) < 1:
+    raise ValueError(f"{flag}={text!r} must list positive batch sizes, e.g. {example}")
+  return sizes
+
+
+def command(name: str, opts: Any, flags: Sequence[str], *, dashes: bool = True,
+            omit: Callable[[str, Any], bool] | None = None) -> str:
+  """'jaxplore bench NAME --flag=value ...' of a bench's Options fields, in `flags` order.
+
+  Args:
+    name: the bench ('env', 'mapper', ...).
+    opts: the bench's frozen Options dataclass.
+    flags: the field names to record, in the order they are written.
+    dashes: write field some_flag as --some-flag (False: --some_flag, as env's CSV rows do).
+    omit: omit(field, value) -> True leaves that flag out (e.g. an unset override).
+  """
+  values = dataclasses.asdict(opts)
+  return f"jaxplore bench {name} " + " ".join(
+      f"--{k.replace('_', '-') if dashes else k}={values[k]}" for k in flags
+      if omit is None or not omit(k, values[k]))
 
 
 def fmt(x, spec: str) -> str:

@@ -16,6 +16,7 @@ printed ratio is the largest JAX full-step row over it (none without a hardware 
 """
 from __future__ import annotations
 
+import dataclasses
 import functools
 import os
 import time
@@ -190,19 +191,57 @@ def full_step_peer(rows: list[dict]) -> dict | None:
               device=f"{phys['device']} + {ren['device']}")
 
 
-def main(a):
-  batches = [int(b) for b in str(a.batch).split(",") if b]
-  if not batches or min(batches) < 1:
-    raise ValueError(f"--batch={a.batch!r} must list positive batch sizes, e.g. 1,64,1024")
-  if a.steps < 1:
-    raise ValueError(f"--steps={a.steps} must be >= 1")
-  if a.box_budget < 0:
-    raise ValueError(f"--box-budget={a.box_budget} must be >= 0")
-  config = EnvConfig(camera=CameraConfig(box_budget=a.box_budget))
+FAMILIES = ("small", "large")
+
+
+@dataclasses.dataclass(frozen=True)
+class Options:
+  """The flags of `jaxplore bench env` (same names and defaults).
+
+  Attributes:
+    batch: comma-separated batch sizes (envs per call), e.g. '1,16,256'.
+    steps: timed env steps per measurement (one jitted scan).
+    family: apartment family, 'small' or 'large'.
+    peers: also time the MuJoCo C peers (mujoco.rollout physics, mujoco.Renderer).
+    box_budget: render only the K nearest hittable boxes per frame (0 = all, exact).
+    peer_threads: mujoco.rollout threads (0 = all cores).
+    csv: append the rows to this CSV file (None: no file).
+    json: print the rows as JSON.
+  """
+  batch: str = "1,16,256"
+  steps: int = 20
+  family: str = "small"
+  peers: bool = False
+  box_budget: int = 0
+  peer_threads: int = 0
+  csv: str | None = None
+  json: bool = False
+
+  def __post_init__(self):
+    common.batch_sizes(self.batch, example="1,64,1024")
+    if self.steps < 1:
+      raise ValueError(f"--steps={self.steps} must be >= 1")
+    if self.family not in FAMILIES:
+      raise ValueError(f"--family={self.family!r} must be one of {', '.join(FAMILIES)}")
+    if self.box_budget < 0:
+      raise ValueError(f"--box-budget={self.box_budget} must be >= 0")
+    if self.peer_threads < 0:
+      raise ValueError(f"--peer-threads={self.peer_threads} must be >= 0 (0 = all cores)")
+
+  @property
+  def batches(self) -> list[int]:
+    """The batch sizes of `batch`, [int]."""
+    return common.batch_sizes(self.batch)
+
+
+def main(opts: Options) -> list[dict]:
+  """Runs `jaxplore bench env`; returns the rows (also appended to opts.csv)."""
+  batches = opts.batches
+  config = EnvConfig(camera=CameraConfig(box_budget=opts.box_budget))
   rows = []
   for b in batches:
     try:
-      new = measure_jax(a.family, b, a.steps, config)
+      new = measure_jax(opts.family, b, opts.steps, config)
     except Exception as err:  # e.g. out of device memory at a large batch: report, go on
       print(f"batch {b}: failed: {type(err).__name__}: {str(err)[:300]}", flush=True)
       continue
@@ -210,13 +249,14 @@ def main(a):
     for r in new:
       print(f"{r['impl']:>5} {r['mode']:>8} B={b:>5}: {r['env_steps_per_s']:>12,.0f} env-steps/s"
             f"  compile {r['compile_s']:.1f}s  {r['bytes_per_env'] / 1e6:.2f} MB/env", flush=True)
-  if a.peers:
+  if opts.peers:
     peer_b = max(batches)
-    rows.append(measure_rollout_peer(a.family, min(peer_b, 1024), a.steps, config, a.peer_threads))
+    rows.append(measure_rollout_peer(opts.family, min(peer_b, 1024), opts.steps, config,
+                                     opts.peer_threads))
     print(rows[-1], flush=True)
     for contexts in (1, 4, 16):
       try:
-        rows.append(measure_renderer_peer(a.family, 48, config, contexts))
+        rows.append(measure_renderer_peer(opts.family, 48, config, contexts))
         print(rows[-1], flush=True)
       except Exception as err:  # no OpenGL here: say so, never invent a number
         print(f"mujoco.Renderer peer unavailable with {contexts} processes: {err}", flush=True)
@@ -234,6 +274,7 @@ def main(a):
         print(f"full-step ratio: JAX {best['env_steps_per_s']:,.0f} (B={best['batch']}) / "
               f"MuJoCo C {peer['env_steps_per_s']:,.0f} = "
               f"{best['env_steps_per_s'] / peer['env_steps_per_s']:,.1f}x", flush=True)
-  command = "jaxplore bench env " + " ".join(
-      f"--{k}={v}" for k, v in vars(a).items() if k in ("batch", "steps", "family", "peers", "box_budget"))
-  return common.finish(rows, command, a.csv, a.json)
+  # --box_budget with an underscore: the format env.csv's rows have always had.
+  command = common.command("env", opts, ("batch", "steps", "family", "peers", "box_budget"),
+                           dashes=False)
+  return common.finish(rows, command, opts.csv, opts.json)

@@ -34,6 +34,7 @@ device-time breakdown is printed and appended to DIR/kernels.csv, the trace kept
 """
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 import time
@@ -240,39 +241,81 @@ def _row(mode, batch, steps, width, dtype, sec_per_step, compile_s, flops, map_b
               mfu=mfu, mfu_note=note, map_bytes_per_env=map_bytes, device=device)
 
 
-def main(a) -> list[dict]:
-  batches = [int(b) for b in str(a.batch).split(",") if b.strip()]
-  if not batches or min(batches) < 1:
-    raise ValueError(f"--batch={a.batch!r} must list positive batch sizes, e.g. 1,16,256")
-  if a.steps < 1:
-    raise ValueError(f"--steps={a.steps} must be >= 1")
-  if not a.width > 0:
-    raise ValueError(f"--width={a.width} must be > 0 (1.0 = the paper's sizes)")
-  if getattr(a, "profile", None) and a.profile_calls < 1:
-    raise ValueError(f"--profile-calls={a.profile_calls} must be >= 1")
-  modes = [m for m in str(getattr(a, "modes", ",".join(MODES))).split(",") if m]
-  bad = [m for m in modes if m not in MODES]
-  if bad:
-    raise ValueError(f"--modes: unknown {bad}; choose from {','.join(MODES)}")
-  dtype = getattr(a, "dtype", "float32")
+DTYPES = ("float32", "bfloat16")
+
+
+@dataclasses.dataclass(frozen=True)
+class Options:
+  """The flags of `jaxplore bench mapper` (same names and defaults).
+
+  Attributes:
+    batch: comma-separated batch sizes (robots per step, samples per train step).
+    steps: timed steps per measurement (rollout steps in one scan, or train steps).
+    width: model channel multiplier (1.0 = the paper's sizes), > 0.
+    modes: comma-separated subset of MODES (geometric, scan-match, neural, train,
+      neural-cnn, train-cnn).
+    dtype: mapper / pose compute dtype, 'float32' or 'bfloat16'.
+    csv: append the rows to this CSV file (None: no file).
+    json: print the rows as JSON.
+    profile: trace each point into this folder and print its device-time breakdown
+      (None: no trace).
+    profile_calls: traced calls per point (>= 1 with profile).
+  """
+  batch: str = "1,16,256"
+  steps: int = 20
+  width: float = 1.0
+  modes: str = "geometric,scan-match,neural,train"
+  dtype: str = "float32"
+  csv: str | None = None
+  json: bool = False
+  profile: str | None = None
+  profile_calls: int = 3
+
+  def __post_init__(self):
+    common.batch_sizes(self.batch, example="1,16,256")
+    if self.steps < 1:
+      raise ValueError(f"--steps={self.steps} must be >= 1")
+    if not self.width > 0:
+      raise ValueError(f"--width={self.width} must be > 0 (1.0 = the paper's sizes)")
+    if self.profile and self.profile_calls < 1:
+      raise ValueError(f"--profile-calls={self.profile_calls} must be >= 1")
+    bad = [m for m in self.mode_list if m not in MODES]
+    if bad:
+      raise ValueError(f"--modes: unknown {bad}; choose from {','.join(MODES)}")
+    if self.dtype not in DTYPES:
+      raise ValueError(f"--dtype={self.dtype!r} must be one of {', '.join(DTYPES)}")
+
+  @property
+  def batches(self) -> list[int]:
+    """The batch sizes of `batch`, [int]."""
+    return common.batch_sizes(self.batch)
+
+  @property
+  def mode_list(self) -> list[str]:
+    """The modes of `modes`, in the order given."""
+    return [m for m in str(self.modes).split(",") if m]
+
+
+def main(opts: Options) -> list[dict]:
+  """Runs `jaxplore bench mapper`; returns the rows (also appended to opts.csv)."""
+  batches, modes, dtype = opts.batches, opts.mode_list, opts.dtype
   obs = _observation(navigator_maps.NavMapConfig().camera)
   built = {}  # scan_match -> (models, state), built once (init compiles are not free on CPU)
   def models_for(mode):
     scan_match = not mode.endswith("-cnn")
     if scan_match not in built:
-      built[scan_match] = _models(a.width, dtype, jax.random.key(0), scan_match)
+      built[scan_match] = _models(opts.width, dtype, jax.random.key(0), scan_match)
     return built[scan_match]
 
   def measure(mode, b):
-    prof = profile_lib.point_profiler(
-        getattr(a, "profile", None), getattr(a, "profile_calls", 0), bench="mapper",
-        mode=mode, batch=b, config=f"width={a.width} {dtype}")
+    prof = profile_lib.point_profiler(opts.profile, opts.profile_calls, bench="mapper",
+                                      mode=mode, batch=b, config=f"width={opts.width} {dtype}")
     if mode in ("geometric", "scan-match"):
-      return measure_inference(mode, b, a.steps, a.width, dtype, obs, profile=prof)
+      return measure_inference(mode, b, opts.steps, opts.width, dtype, obs, profile=prof)
     models, state = models_for(mode)
     if mode.startswith("train"):
-      return measure_train(b, a.steps, a.width, dtype, obs, models, state, mode, prof)
-    return measure_inference(mode, b, a.steps, a.width, dtype, obs, models, state.params,
+      return measure_train(b, opts.steps, opts.width, dtype, obs, models, state, mode, prof)
+    return measure_inference(mode, b, opts.steps, opts.width, dtype, obs, models, state.params,
                              prof)
 
   def line(r):
@@ -285,7 +328,5 @@ def main(a) -> list[dict]:
   rows = common.sweep(modes, batches, measure, line,
                       f"{'mode':>10} {'B':>5} {'frames/s':>12} {'ms/step':>9} {'compile s':>9} "
                       f"{'GFLOP/frame':>11} {'TFLOP/s':>8} {'MFU':>7}")
-  command = "jaxplore bench mapper " + " ".join(
-      f"--{k}={getattr(a, k)}" for k in ("batch", "steps", "width", "modes", "dtype")
-      if hasattr(a, k))
-  return common.finish(rows, command, a.csv, a.json)
+  command = common.command("mapper", opts, ("batch", "steps", "width", "modes", "dtype"))
+  return common.finish(rows, command, opts.csv, opts.json)

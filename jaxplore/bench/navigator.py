@@ -22,6 +22,7 @@ self-seen and collision bit maps).
 """
 from __future__ import annotations
 
+import dataclasses
 import functools
 import time
 from typing import Any
@@ -31,6 +32,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from jaxplore.bench import common
+from jaxplore.bench import scaling
 from jaxplore.eval import navigator as nav_eval
 from jaxplore.nav import rollout, scripted
 from jaxplore.train import config as config_lib
@@ -143,25 +145,85 @@ def measure(config, batch: int, steps: int, modes: list[str], calls: int) -> lis
   return rows
 
 
-def main(a) -> list[dict]:
-  if getattr(a, "devices", None):   # the scaling mode: 1..N devices, --batch per device
-    from jaxplore.bench import scaling
-    return scaling.navigator(a)
-  batches = [int(b) for b in str(a.batch).split(",") if b.strip()]
-  if not batches or min(batches) < 1:
-    raise ValueError(f"--batch={a.batch!r} must list positive batch sizes, e.g. 64,256")
-  if a.steps < 25 or a.steps % 25:
-    raise ValueError(f"--steps={a.steps} must be a positive multiple of 25 (the goal period)")
-  modes = [m for m in str(a.modes).split(",") if m]
-  bad = [m for m in modes if m not in MODES]
-  if bad:
-    raise ValueError(f"--modes: unknown {bad}; choose from {','.join(MODES)}")
-  config = config_lib.load_config(a.config, [f"--config.mapping_checkpoint={a.mapper}",
-                                             *getattr(a, "overrides", [])])
+@dataclasses.dataclass(frozen=True)
+class Options:
+  """The flags of `jaxplore bench navigator` (same names and defaults).
+
+  Attributes:
+    batch: comma-separated batch sizes, envs per call (per device with `devices`).
+    steps: env steps per call, a positive multiple of 25 (the goal period).
+    modes: comma-separated subset of env,mapping,eval,collect,train (MODES).
+    mapper: mapping pipeline: 'auto' (weights/mapper), 'scan-match', 'none' or a folder.
+    config: navigator config file (its reward, grid, planner, PPO settings).
+    calls: timed calls per point.
+    devices: '' (one device), or the scaling mode's comma-separated device counts,
+      e.g. '1,2,4,8' (`bench.scaling`; rows go to benchmarks/results/scaling.csv or csv).
+    profile: scaling mode: trace each point into this folder (None: no trace).
+    profile_calls: traced calls per point (>= 1 with profile).
+    csv: append the rows to this CSV file (None: no file; the scaling mode's default).
+    json: print the rows as JSON.
+    overrides: '--config.KEY=VALUE' strings applied to `config` after its
+      mapping_checkpoint is set from `mapper`.
+  """
+  batch: str = "16,64"
+  steps: int = 100
+  modes: str = ",".join(MODES)
+  mapper: str = "auto"
+  config: str = DEFAULT_CONFIG
+  calls: int = 2
+  devices: str = ""
+  profile: str | None = None
+  profile_calls: int = 1
+  csv: str | None = None
+  json: bool = False
+  overrides: tuple[str, ...] = ()
+
+  def __post_init__(self):
+    common.batch_sizes(self.batch, example="64,256")
+    if self.steps < 25 or self.steps % 25:
+      raise ValueError(f"--steps={self.steps} must be a positive multiple of 25 "
+                       "(the goal period)")
+    modes = self.mode_list
+    bad = [m for m in modes if m not in MODES]
+    if bad or not modes:
+      raise ValueError(f"--modes={self.modes!r}: unknown {bad}; choose from "
+                       f"{','.join(MODES)}")
+    if self.calls < 1:
+      raise ValueError(f"--calls={self.calls} must be >= 1")
+    if self.devices:
+      scaling.parse_devices(self.devices)
+    if self.profile and self.profile_calls < 1:
+      raise ValueError(f"--profile-calls={self.profile_calls} must be >= 1")
+    if isinstance(self.overrides, (str, bytes)) or any(
+        not (isinstance(o, str) and o.startswith("--config.") and "=" in o)
+        for o in self.overrides):
+      raise ValueError(f"overrides={self.overrides!r} must be a tuple of "
+                       "'--config.KEY=VALUE' strings")
+    object.__setattr__(self, "overrides", tuple(self.overrides))  # a list, hashable
+
+  @property
+  def batches(self) -> list[int]:
+    """The batch sizes of `batch`, [int]."""
+    return common.batch_sizes(self.batch)
+
+  @property
+  def mode_list(self) -> list[str]:
+    """The modes of `modes`, in the order given."""
+    return [m for m in str(self.modes).split(",") if m]
+
+
+def main(opts: Options) -> list[dict]:
+  """Runs `jaxplore bench navigator` (the scaling mode with opts.devices); returns the rows
+  (also appended to opts.csv)."""
+  if opts.devices:   # the scaling mode: 1..N devices, --batch per device
+    return scaling.navigator(opts)
+  modes = opts.mode_list
+  config = config_lib.load_config(opts.config, [f"--config.mapping_checkpoint={opts.mapper}",
+                                                *opts.overrides])
   rows = []
-  for b in batches:
+  for b in opts.batches:
     try:
-      new = measure(config, b, a.steps, modes, a.calls)
+      new = measure(config, b, opts.steps, modes, opts.calls)
     except Exception as err:  # e.g. out of device memory at a large batch: report, go on
       print(f"batch {b}: failed: {type(err).__name__}: {str(err)[:300]}", flush=True)
       continue
@@ -172,6 +234,6 @@ def main(a) -> list[dict]:
             + (f" (+{stage:.2f} ms)" if stage is not None else "")
             + f"  compile {r['compile_s']:.1f}s", flush=True)
     rows += new
-  command = "jaxplore bench navigator " + " ".join(
-      f"--{k}={getattr(a, k)}" for k in ("batch", "steps", "modes", "mapper", "config", "calls"))
-  return common.finish(rows, command, a.csv, a.json)
+  command = common.command("navigator", opts,
+                           ("batch", "steps", "modes", "mapper", "config", "calls"))
+  return common.finish(rows, command, opts.csv, opts.json)

@@ -34,6 +34,7 @@ idle cores), speedup_vs_<peer> (JAX rows: plans/s over the peer's at the largest
 from __future__ import annotations
 
 import concurrent.futures as futures
+import dataclasses
 import math
 import multiprocessing
 import os
@@ -223,35 +224,89 @@ def measure_peer(name: str, free, agent, goal, cfg: P.PlannerConfig, workers: in
               device=f"cpu x{workers}")
 
 
-def main(a) -> list[dict]:
-  batches = [int(b) for b in str(a.batch).split(",") if b.strip()]
-  if not batches or min(batches) < 1:
-    raise ValueError(f"--batch={a.batch!r} must list positive batch sizes, e.g. 1,64,1024")
-  methods = [m for m in str(getattr(a, "methods", "wavefront")).split(",") if m]
-  bad = [m for m in methods if m not in METHODS]
-  if bad or not methods:
-    raise ValueError(f"--methods={getattr(a, 'methods', '')!r}: choose from {','.join(METHODS)}")
-  if a.family not in ("small", "large"):
-    raise ValueError(f"--family={a.family!r} must be small or large")
-  repeats = int(getattr(a, "repeats", 3))
-  if repeats < 1:
-    raise ValueError(f"--repeats={repeats} must be >= 1")
-  warmup = int(getattr(a, "warmup", 1))
-  if warmup < 0:
-    raise ValueError(f"--warmup={warmup} must be >= 0")
-  scenes = int(getattr(a, "scenes", 16))
-  if scenes < 1:
-    raise ValueError(f"--scenes={scenes} must be >= 1")
-  peers = [p for p in str(getattr(a, "peers", "") or "").split(",") if p]
-  bad = [p for p in peers if p not in PEERS]
-  if bad:
-    raise ValueError(f"--peers={a.peers!r}: choose from {','.join(PEERS)}")
+FAMILIES = ("small", "large")
+# The flags the CSV's command records, in the CLI's order (an empty value is left out).
+COMMAND_FLAGS = ("batch", "crop", "family", "methods", "unroll", "peers", "peer_workers",
+                 "scenes", "repeats", "warmup", "seed")
+
+
+@dataclasses.dataclass(frozen=True)
+class Options:
+  """The flags of `jaxplore bench planner` (same names and defaults).
+
+  Attributes:
+    batch: comma-separated batch sizes, plans per call.
+    crop: planning window side, cells (PlannerConfig validates it).
+    family: apartment family, 'small' or 'large'.
+    methods: comma-separated subset of METHODS (wavefront, sweep): distance-field methods.
+    unroll: wavefront steps between stop checks.
+    peers: comma-separated CPU planners of PEERS timed on the same problems ('' = none).
+    peer_workers: peer processes (0 = all cores).
+    scenes: distinct apartments over the batch, >= 1.
+    repeats: timed calls per point, >= 1.
+    warmup: untimed calls after compiling, >= 0.
+    seed: seed of the agent and goal cells.
+    csv: append the rows to this CSV file (None: no file).
+    json: print the rows as JSON.
+  """
+  batch: str = "1,64,1024"
+  crop: int = 256
+  family: str = "small"
+  methods: str = "wavefront"
+  unroll: int = 8
+  peers: str = "scikit-fmm,pyastar2d"
+  peer_workers: int = 0
+  scenes: int = 16
+  repeats: int = 3
+  warmup: int = 1
+  seed: int = 0
+  csv: str | None = None
+  json: bool = False
+
+  def __post_init__(self):
+    common.batch_sizes(self.batch, example="1,64,1024")
+    bad = [m for m in self.method_list if m not in METHODS]
+    if bad or not self.method_list:
+      raise ValueError(f"--methods={self.methods!r}: choose from {','.join(METHODS)}")
+    if self.family not in FAMILIES:
+      raise ValueError(f"--family={self.family!r} must be small or large")
+    if self.repeats < 1:
+      raise ValueError(f"--repeats={self.repeats} must be >= 1")
+    if self.warmup < 0:
+      raise ValueError(f"--warmup={self.warmup} must be >= 0")
+    if self.scenes < 1:
+      raise ValueError(f"--scenes={self.scenes} must be >= 1")
+    bad = [p for p in self.peer_list if p not in PEERS]
+    if bad:
+      raise ValueError(f"--peers={self.peers!r}: choose from {','.join(PEERS)} ('' = none)")
+    if self.peer_workers < 0:
+      raise ValueError(f"--peer-workers={self.peer_workers} must be >= 0 (0 = all cores)")
+
+  @property
+  def batches(self) -> list[int]:
+    """The batch sizes of `batch`, [int]."""
+    return common.batch_sizes(self.batch)
+
+  @property
+  def method_list(self) -> list[str]:
+    """The methods of `methods`, in the order given."""
+    return [m for m in str(self.methods).split(",") if m]
+
+  @property
+  def peer_list(self) -> list[str]:
+    """The peers of `peers`, in the order given ([] for '')."""
+    return [p for p in str(self.peers or "").split(",") if p]
+
+
+def main(opts: Options) -> list[dict]:
+  """Runs `jaxplore bench planner`; returns the rows (also appended to opts.csv)."""
+  batches, methods, peers = opts.batches, opts.method_list, opts.peer_list
+  repeats, warmup, scenes, seed = opts.repeats, opts.warmup, opts.scenes, opts.seed
   # The default margin (20 cells), or crop / 8 for small crops; PlannerConfig validates crop
   # and unroll with named errors.
-  margin = min(P.PlannerConfig.crop_margin, max(1, int(a.crop) // 8))
-  cfgs = {m: P.PlannerConfig(crop=a.crop, crop_margin=margin, method=m,
-                             unroll=getattr(a, "unroll", 8)) for m in methods}
-  seed = int(getattr(a, "seed", 0))
+  margin = min(P.PlannerConfig.crop_margin, max(1, int(opts.crop) // 8))
+  cfgs = {m: P.PlannerConfig(crop=opts.crop, crop_margin=margin, method=m,
+                             unroll=opts.unroll) for m in methods}
   print(f"{'impl':>28} {'B':>5} {'plans/s':>12} {'ms/batch':>10} {'compile s':>9} "
         f"{'steps max':>9} {'mean':>7}", flush=True)
 
@@ -262,7 +317,7 @@ def main(a) -> list[dict]:
 
   rows, jax_rows, outs = [], [], {}
   for b in batches:
-    problems = make_problems(a.family, b, scenes, seed)
+    problems = make_problems(opts.family, b, scenes, seed)
     for m in methods:
       try:
         row, out = measure_jax(cfgs[m], problems, repeats, warmup)
@@ -270,14 +325,14 @@ def main(a) -> list[dict]:
         print(f"{m} batch {b}: failed: {type(err).__name__}: {str(err)[:300]}", flush=True)
         continue
       outs[b, m] = out
-      row.update(family=a.family, host_load=os.getloadavg()[0])
+      row.update(family=opts.family, host_load=os.getloadavg()[0])
       rows.append(row)
       jax_rows.append(row)
       print(line(row), flush=True)
   if peers:
     b = max(batches)
     cfg = cfgs[methods[0]]
-    problems = make_problems(a.family, b, scenes, seed)
+    problems = make_problems(opts.family, b, scenes, seed)
     out = outs.get((b, methods[0]))
     if out is None:   # the JAX point failed: the peers still get the planner's inputs
       out = jax.tree.map(np.asarray, _planner(cfg)(*(jnp.asarray(x) for x in problems)))
@@ -285,11 +340,11 @@ def main(a) -> list[dict]:
     goal = np.asarray(out.goal).reshape(-1, 2) - origin
     for name in peers:
       try:
-        row = measure_peer(name, free, agent, goal, cfg, int(getattr(a, "peer_workers", 0)))
+        row = measure_peer(name, free, agent, goal, cfg, opts.peer_workers)
       except Exception as err:  # a peer that is not installed: say so, never invent a number
         print(f"{name}: unavailable: {type(err).__name__}: {err}", flush=True)
         continue
-      row.update(family=a.family, host_load=os.getloadavg()[0])
+      row.update(family=opts.family, host_load=os.getloadavg()[0])
       rows.append(row)
       print(line(row), flush=True)
       key = "speedup_vs_" + name.replace("-", "_")
@@ -303,8 +358,5 @@ def main(a) -> list[dict]:
   for r in rows:
     keys += [k for k in r if k not in keys]
   rows = [{k: r.get(k) for k in keys} for r in rows]   # one CSV header for every row
-  command = "jaxplore bench planner " + " ".join(
-      f"--{k.replace('_', '-')}={v}" for k, v in vars(a).items()
-      if k in ("batch", "crop", "family", "methods", "peers", "scenes", "repeats", "warmup",
-               "unroll", "seed", "peer_workers") and v not in (None, ""))
-  return common.finish(rows, command, a.csv, a.json)
+  command = common.command("planner", opts, COMMAND_FLAGS, omit=lambda k, v: v in (None, ""))
+  return common.finish(rows, command, opts.csv, opts.json)

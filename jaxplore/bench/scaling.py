@@ -27,6 +27,7 @@ longest kernels, collectives among them) says what bounds a point that scales sh
 from __future__ import annotations
 
 import time
+from typing import TYPE_CHECKING
 
 import jax
 import jax.numpy as jnp
@@ -34,6 +35,10 @@ import jax.numpy as jnp
 from jaxplore import parallel
 from jaxplore.bench import common
 from jaxplore.bench import profile as profile_lib
+
+if TYPE_CHECKING:   # the benches import this module: their Options only name types here
+  from jaxplore.bench import captioner as cap_bench
+  from jaxplore.bench import navigator as nav_bench
 
 DEFAULT_CSV = "benchmarks/results/scaling.csv"
 
@@ -122,28 +127,27 @@ def _report(rows: list[dict], missing: list[str]) -> None:
 # Navigator.
 
 
-def navigator(a) -> list[dict]:
-  """`jaxplore bench navigator --devices ...` (module docstring)."""
+def navigator(opts: nav_bench.Options) -> list[dict]:
+  """`jaxplore bench navigator --devices ...` (module docstring).
+
+  Args:
+    opts: `bench.navigator.Options` with `devices` set (validated there; batch is per
+      device).
+  """
   from jaxplore.train import config as config_lib
   from jaxplore.train import navigator as trainer
 
-  counts, missing = available(parse_devices(a.devices))
-  batches = [int(b) for b in str(a.batch).split(",") if b.strip()]
-  if not batches or min(batches) < 1:
-    raise ValueError(f"--batch={a.batch!r} must list positive batch sizes per device")
-  if a.steps < 25 or a.steps % 25:
-    raise ValueError(f"--steps={a.steps} must be a positive multiple of 25 (the goal period)")
-  if a.calls < 1:
-    raise ValueError(f"--calls={a.calls} must be >= 1")
-  base = config_lib.load_config(a.config, [f"--config.mapping_checkpoint={a.mapper}",
-                                           *getattr(a, "overrides", [])])
+  counts, missing = available(parse_devices(opts.devices))
+  batches = opts.batches
+  base = config_lib.load_config(opts.config, [
+      f"--config.mapping_checkpoint={opts.mapper}", *opts.overrides])
   rows = []
   for b in batches:
     for d in counts:
       mesh = parallel.make_mesh(d)
       n = b * d
       config = config_lib.apply_overrides(base.copy_and_resolve_references().unlock(), [
-          f"--config.num_envs={n}", f"--config.episode_length={a.steps}",
+          f"--config.num_envs={n}", f"--config.episode_length={opts.steps}",
           f"--config.num_scenes={min(n, 64)}"]).lock()
       try:
         parts, params = trainer.build(config)
@@ -154,14 +158,14 @@ def navigator(a) -> list[dict]:
         t0 = time.perf_counter()
         compiled = it.lower(state, step).compile()
         compile_s = time.perf_counter() - t0
-        sec, state, out = _time(compiled, state, (step,), a.calls)
+        sec, state, out = _time(compiled, state, (step,), opts.calls)
       except Exception as err:  # e.g. out of memory at a large batch: report, go on
         print(f"devices={d} batch/device={b}: failed: {type(err).__name__}: "
               f"{str(err)[:300]}", flush=True)
         continue
       prof = profile_lib.point_profiler(
-          getattr(a, "profile", None), getattr(a, "profile_calls", 0),
-          bench="navigator-scaling", mode=f"train-d{d}", batch=n,
+          opts.profile, opts.profile_calls, bench="navigator-scaling", mode=f"train-d{d}",
+          batch=n,
           config=f"reward={config.reward.name} grid={parts.nav.cfg.global_policy.grid}")
       if prof is not None:
         holder = [state]
@@ -171,33 +175,34 @@ def navigator(a) -> list[dict]:
           holder[0] = o[0]
           return o
         prof(one_call)
-      rows.append(row("navigator", "frames", d, b, a.steps, n * a.steps, sec, compile_s,
+      rows.append(row("navigator", "frames", d, b, opts.steps, n * opts.steps, sec, compile_s,
                       float(out[1]), f"mapper={parts.pipeline.name} reward="
                       f"{config.reward.name} grid={parts.nav.cfg.global_policy.grid}"))
   _report(rows, missing)
-  command = "jaxplore bench navigator " + " ".join(
-      f"--{k}={getattr(a, k)}" for k in ("devices", "batch", "steps", "mapper", "config",
-                                         "calls"))
-  return common.finish(rows, command, a.csv or DEFAULT_CSV, a.json)
+  command = common.command("navigator", opts,
+                           ("devices", "batch", "steps", "mapper", "config", "calls"))
+  return common.finish(rows, command, opts.csv or DEFAULT_CSV, opts.json)
 
 
 # ------------------------------------------------------------------------------------------
 # Captioner.
 
 
-def captioner(a) -> list[dict]:
-  """`jaxplore bench captioner --devices ...` (module docstring)."""
+def captioner(opts: cap_bench.Options) -> list[dict]:
+  """`jaxplore bench captioner --devices ...` (module docstring).
+
+  Args:
+    opts: `bench.captioner.Options` with `devices` set (validated there; batch is per
+      device).
+  """
   from jaxplore.bench import captioner as cap_bench
   from jaxplore.caption import train as ctrain
 
-  counts, missing = available(parse_devices(a.devices))
-  batches = [int(b) for b in str(a.batch).split(",") if b.strip()]
-  if not batches or min(batches) < 1:
-    raise ValueError(f"--batch={a.batch!r} must list positive batch sizes per device")
-  if a.steps < 1:
-    raise ValueError(f"--steps={a.steps} must be >= 1")
-  graphdef, params0, cfg = cap_bench.make_model(a.size, a.vocab, a.feature_dim, a.max_len,
-                                                a.dtype, a.d_model, a.heads, a.layers)
+  counts, missing = available(parse_devices(opts.devices))
+  batches = opts.batches
+  graphdef, params0, cfg = cap_bench.make_model(
+      opts.size, opts.vocab, opts.feature_dim, opts.max_len, opts.dtype, opts.d_model,
+      opts.heads, opts.layers)
   tx = ctrain.make_xe_optimizer(ctrain.XEConfig(), cfg.d_model)
   rows = []
   for b in batches:
@@ -207,7 +212,7 @@ def captioner(a) -> list[dict]:
       try:
         params = parallel.replicate(jax.tree.map(jnp.copy, params0), mesh)
         opt_state = parallel.replicate(tx.init(params), mesh)
-        feats, caps = cap_bench._inputs(cfg, n, a.tokens, jax.random.key(1))
+        feats, caps = cap_bench._inputs(cfg, n, opts.tokens, jax.random.key(1))
         batch = parallel.shard_batch(ctrain.CaptionBatch(feats, caps), mesh, setting="--batch")
         t0 = time.perf_counter()
         compiled = ctrain.xe_train_step.lower(graphdef, tx, params, opt_state,
@@ -217,7 +222,7 @@ def captioner(a) -> list[dict]:
         def call(state, batch):
           p, o, m = compiled(*state, batch)
           return (p, o), m
-        sec, state, out = _time(call, (params, opt_state), (batch,), a.steps)
+        sec, state, out = _time(call, (params, opt_state), (batch,), opts.steps)
       except Exception as err:  # e.g. out of memory at a large batch: report, go on
         print(f"devices={d} batch/device={b}: failed: {type(err).__name__}: "
               f"{str(err)[:300]}", flush=True)
@@ -226,8 +231,8 @@ def captioner(a) -> list[dict]:
       if int(m["tokens"]) != n * cfg.max_len:
         raise AssertionError(f"{int(m['tokens'])} target tokens, expected {n * cfg.max_len}")
       prof = profile_lib.point_profiler(
-          getattr(a, "profile", None), getattr(a, "profile_calls", 0),
-          bench="captioner-scaling", mode=f"train-d{d}", batch=n,
+          opts.profile, opts.profile_calls, bench="captioner-scaling", mode=f"train-d{d}",
+          batch=n,
           config=f"size={cap_bench._size_name(cfg)} d={cfg.d_model} {cfg.dtype}")
       if prof is not None:
         holder = [state]
@@ -237,13 +242,12 @@ def captioner(a) -> list[dict]:
           holder[0] = s
           return o
         prof(one_call)
-      rows.append(row("captioner", "tokens", d, b, a.steps, n * cfg.max_len, sec, compile_s,
+      rows.append(row("captioner", "tokens", d, b, opts.steps, n * cfg.max_len, sec, compile_s,
                       float(m["loss"]), f"size={cap_bench._size_name(cfg)} d={cfg.d_model} "
                       f"L={cfg.max_len} {cfg.dtype}"))
   _report(rows, missing)
-  keys = ("devices", "batch", "steps", "size", "dtype", "tokens", "feature_dim", "max_len",
-          "vocab", "d_model", "heads", "layers")
-  command = "jaxplore bench captioner " + " ".join(
-      f"--{k.replace('_', '-')}={getattr(a, k)}" for k in keys
-      if hasattr(a, k) and not (k in ("d_model", "heads", "layers") and not getattr(a, k)))
-  return common.finish(rows, command, a.csv or DEFAULT_CSV, a.json)
+  command = common.command(
+      "captioner", opts, ("devices", "batch", "steps", "size", "dtype", "tokens",
+                          "feature_dim", "max_len", "vocab", *cap_bench.PRESET_OVERRIDES),
+      omit=lambda k, v: k in cap_bench.PRESET_OVERRIDES and not v)
+  return common.finish(rows, command, opts.csv or DEFAULT_CSV, opts.json)

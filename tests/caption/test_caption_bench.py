@@ -1,5 +1,4 @@
 """`jaxplore bench captioner` on CPU: a 32-wide captioner, one batch size, every mode."""
-import argparse
 import glob
 import math
 import os
@@ -11,11 +10,11 @@ def test_bench_captioner_rows_are_positive_and_finite(tmp_path, capsys):
   csv_path, prof = str(tmp_path / "c.csv"), str(tmp_path / "prof")
   # --profile traces one more call per point (bench.profile): on the CPU the trace holds
   # host events only, and the summary says there are no device kernels.
-  a = argparse.Namespace(batch="2", steps=1, modes="train,greedy,beam", size="tiny",
-                         dtype="float32", beam=3, tokens=4, feature_dim=16, max_len=8,
-                         vocab=64, d_model=32, heads=4, layers=1, csv=csv_path, json=False,
-                         profile=prof, profile_calls=1)
-  rows = bench.main(a)
+  opts = bench.Options(batch="2", steps=1, modes="train,greedy,beam", size="tiny",
+                       dtype="float32", beam=3, tokens=4, feature_dim=16, max_len=8,
+                       vocab=64, d_model=32, heads=4, layers=1, csv=csv_path, json=False,
+                       profile=prof, profile_calls=1)
+  rows = bench.main(opts)
   for label in ("train-b2", "greedy-b2", "beam-b2"):
     traces = glob.glob(os.path.join(prof, label, "plugins", "profile", "*",
                                     "perfetto_trace.json.gz"))
@@ -33,7 +32,10 @@ def test_bench_captioner_rows_are_positive_and_finite(tmp_path, capsys):
     assert r["tokens_per_s"] == r["captions_per_s"] * 8      # full-length captions
     assert r["mfu"] is None and "MFU" in r["mfu_note"]        # CPU: no peak in the table
     assert r["commit"] and r["device"] and r["date"]
-    assert r["command"].startswith("jaxplore bench captioner --batch=2")
+    assert r["command"] == (   # the flags from the Options, 0 overrides left out
+        "jaxplore bench captioner --batch=2 --steps=1 --modes=train,greedy,beam --size=tiny "
+        "--dtype=float32 --beam=3 --tokens=4 --feature-dim=16 --max-len=8 --vocab=64 "
+        "--d-model=32 --heads=4 --layers=1")
     assert r["size"] == "custom" and r["d_model"] == 32 and r["params"] > 0
   train, greedy, beam = rows
   assert beam["beam"] == 3 and greedy["beam"] == 1
@@ -52,9 +54,6 @@ def test_bench_captioner_presets_and_errors():
   assert cfg.eos_id == 100                                    # never emitted: full decodes
   with pytest.raises(ValueError, match="divisible"):
     bench.make_model("tiny", 100, 8, 24, "float32", d_model=32)
-  bad = argparse.Namespace(batch="2", steps=1, modes="train", size="tiny", dtype="float32",
-                           beam=3, tokens=4, feature_dim=16, max_len=8, vocab=64, d_model=32,
-                           heads=4, layers=1, csv=None, json=False, profile="/tmp/unused",
-                           profile_calls=0)
-  with pytest.raises(ValueError, match="profile-calls"):
-    bench.main(bad)
+  with pytest.raises(ValueError, match="profile-calls"):   # Options validate themselves
+    bench.Options(batch="2", steps=1, modes="train", size="tiny", d_model=32, heads=4,
+                  layers=1, profile="/tmp/unused", profile_calls=0)

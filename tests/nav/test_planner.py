@@ -424,16 +424,15 @@ def test_map_smaller_than_crop_is_refused():
 def test_bench_planner_rows(tmp_path):
   """`jaxplore bench planner` on a tiny crop: JAX rows and both peers on the same problems,
   appended to the CSV with the common stamp."""
-  import argparse
   import csv as csv_lib
   pytest.importorskip("skfmm")
   pytest.importorskip("pyastar2d")
   from jaxplore.bench import planner as bench
   out = tmp_path / "planner.csv"
-  a = argparse.Namespace(batch="2", crop=64, family="small", methods="wavefront",
-                         peers="scikit-fmm,pyastar2d", scenes=2, repeats=1, warmup=0, unroll=8,
-                         seed=0, peer_workers=1, csv=str(out), json=False)
-  rows = bench.main(a)
+  opts = bench.Options(batch="2", crop=64, family="small", methods="wavefront",
+                       peers="scikit-fmm,pyastar2d", scenes=2, repeats=1, warmup=0, unroll=8,
+                       seed=0, peer_workers=1, csv=str(out), json=False)
+  rows = bench.main(opts)
   assert [r["impl"].split()[0] for r in rows] == ["jax", "scikit-fmm", "pyastar2d"]
   assert all(r["plans_per_s"] > 0 and r["batch"] == 2 for r in rows)
   assert rows[0]["steps_max"] >= 1 and rows[0]["step_bytes_per_cell"] > 0
@@ -441,4 +440,7 @@ def test_bench_planner_rows(tmp_path):
   assert rows[1]["solved_share"] == 1.0 and rows[2]["solved_share"] == 1.0
   with open(out) as f:
     written = list(csv_lib.DictReader(f))
-  assert len(written) == 3 and written[0]["command"].startswith("jaxplore bench planner")
+  assert len(written) == 3 and written[0]["command"] == (
+      "jaxplore bench planner --batch=2 --crop=64 --family=small --methods=wavefront "
+      "--unroll=8 --peers=scikit-fmm,pyastar2d --peer-workers=1 --scenes=2 --repeats=1 "
+      "--warmup=0 --seed=0")
