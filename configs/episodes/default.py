@@ -8,13 +8,15 @@
 The scripted explorer, the shipped CPU captioner (weights/captioner/, greedy), every speaker
 of `eval.episodes.table_speakers` (speakers=() means those) over one rollout per apartment.
 Expected time on the shared 2-core CPU (benchmarks/results/episodes.csv): the rollout runs at
-~33 env-steps/s on small apartments and ~10 on large ones, plus 1-2 min of compilation;
-captioning, nouns and metrics add ~20 s per 4000 views. So this file (4 x 1000 small) takes
-about 4 min; the committed 8 x 500 runs took 4.8 min (small/val) and 8.7 min (large/test).
+~50 env-steps/s on small apartments and ~13 on large ones, plus about 35 s of compilation;
+captioning, nouns and metrics add ~10-20 s per 4000 views. So this file (4 x 1000 small)
+takes about 2-3 min; the committed 8 x 500 runs took 2.3 min (small/val) and 6.4 min
+(large/test) at 25afe62.
 Expected result: the printed table (Loq x 100, Cov, Div, CLIP-S, ED-S, IoU, %AS) and a run
 folder with one JSON per episode; benchmarks/results/table34.csv holds the committed rows
-(ED-S: always 0.53 / 0.20, best threshold 0.549 small (D >= 1.0) / 0.205 large (A >= 5.0),
-novelty 0.33 / 0.086).
+(generator v2 apartments, 25afe62: ED-S always 0.577 / 0.282, best threshold policy 0.594
+small (D >= 1.0) / 0.282 large (A >= 4.5), novelty 0.442 / 0.132, verified 0.676 / 0.322:
++13.9 % / +14.2 % over the best threshold policy).
 """
 import dataclasses
 
