@@ -10,7 +10,7 @@ os.environ.setdefault("HF_HUB_OFFLINE", "1")
 
 
 EXPLORE_FLAGS = ("family", "split", "index", "steps", "seed", "noise", "frame_every", "out",
-                 "mapper_checkpoint", "pose_input", "captioner_checkpoint", "speaker")
+                 "mapper_checkpoint", "pose_input", "captioner_checkpoint", "speaker", "agent")
 DEFAULT_EXPLORE_CONFIG = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(
     __file__))), "configs", "explore", "default.py")
 
@@ -242,6 +242,11 @@ def main(argv=None):
                  help="captioner weights (a `jaxplore train captioner` workdir) to caption the "
                       "views the speaker chooses; 'auto' (default) uses weights/captioner/ if "
                       "it holds a checkpoint; 'none' explores without captions")
+  e.add_argument("--agent", default=None, metavar="DIR|frontier|random|scripted|auto",
+                 help="who drives: a `jaxplore train navigator` workdir (its policies); "
+                      "frontier or random (goals + the planner, greedy path following); "
+                      "scripted (the depth explorer); 'auto' (default): weights/navigator/ "
+                      "if it holds a checkpoint, else scripted")
   e.add_argument("--speaker", default=None, metavar="NAME[:THRESHOLD]",
                  help="the speaker policy that decides when to caption (speaker.parse_speaker: "
                       "always, depth:2.0, objects:1, activation:VALUE, novelty, "

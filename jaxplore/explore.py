@@ -2,13 +2,23 @@
 
     jaxplore explore [--config configs/explore/default.py] [--steps 300] [--config.key=value]
     jaxplore explore --speaker depth:2.0          # another speaker policy
+    jaxplore explore --agent frontier             # another agent
 
-The agent (`nav.rollout`) is the scripted depth explorer mapping as it goes with the
-pipeline `--mapper-checkpoint` selects (`mapping.pipelines`: the shipped neural mapper and
-pose estimator by default), plus the oracle map (true depth at the TRUE pose, the paper's
-reference for "area seen"). Each chunk of `chunk` steps is one compiled `lax.scan`
-(compiled once, reused for every chunk); the host loop between chunks only moves outputs
-to the host for the progress bar, the captions and the report.
+The agent (`--agent`, the agents Table 1 evaluates: `eval.navigator.resolve_agent`) maps as
+it goes with the pipeline `--mapper-checkpoint` selects (`mapping.pipelines`: the shipped
+neural mapper and pose estimator by default), plus the oracle map (true depth at the TRUE
+pose, the paper's reference for "area seen"):
+  auto       (default) the navigator in weights/navigator/ if it holds a checkpoint, else
+             scripted;
+  DIR        a `jaxplore train navigator` workdir: its global and local policies;
+  frontier   nearest-frontier goals + the planner, greedy path following;
+  random     random known-cell goals + the planner, greedy path following;
+  scripted   the scripted depth explorer (`nav.scripted`, no planner).
+Each chunk of `chunk` steps is one compiled call (compiled once, reused for every chunk): the
+scripted explorer's `lax.scan`, or chunk / goal_every navigator windows (`nav.navigator.
+run_window`: decide the global goal, then goal_every steps); the host loop between chunks
+only moves outputs to the host for the progress bar, the captions and the report (for a
+planner agent, the global goals, local goals and path on the predicted map).
 
 Speaking: after each chunk the speaker policy (`--speaker`, `speaker.parse_speaker`) runs on
 device over the chunk's recorded speaker inputs (`speaker.speak_over`, its state carried
@@ -39,7 +49,9 @@ from jaxplore.caption import live
 from jaxplore.eval import episode as episode_lib
 from jaxplore.eval import episodes as episodes_eval
 from jaxplore.eval import mapper as mapper_eval
+from jaxplore.eval import navigator as navigator_eval
 from jaxplore.mapping import pipelines, registration
+from jaxplore.nav import navigator as nav_lib
 from jaxplore.nav import rollout
 from jaxplore.scenes import generate
 from jaxplore.sim.env import EnvConfig, LocoBotEnv, NoiseConfig
@@ -54,6 +66,8 @@ DEFAULT_SPEAKERS = {"small": "verified", "large": "verified"}
 # auto without a captioner: no drafts to check, no CLIP; the best threshold policy on small
 # apartments that reads no CLIP (table34.csv: D >= 1.0 m).
 FALLBACK_SPEAKER = "depth:1.0"
+# --agent auto: the shipped navigator (issue 18) when this folder holds a checkpoint.
+NAVIGATOR_WEIGHTS = os.path.join(os.path.dirname(pipelines.DEFAULT_WEIGHTS), "navigator")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -63,6 +77,8 @@ class ExploreConfig:
   split: str = "val"
   index: int = 0
   steps: int = 300
+  # "auto" | "frontier" | "random" | "scripted" | a navigator folder (module docstring).
+  agent: str = "auto"
   seed: int = 0
   out: str = ""            # report folder; "" = runs/explore-<time>
   noise: float = 1.0       # actuation / odometry noise multiplier (0 = noise-free)
@@ -94,6 +110,24 @@ class ExploreConfig:
       raise ValueError(f"--config.caption_batch={self.caption_batch} must be >= 1")
     if self.speaker != "auto":
       make_speaker(self.speaker, self.family)
+    agent_choice(self.agent)
+
+
+def agent_choice(agent: str) -> str:
+  """The `--agent` choice resolved for `eval.navigator.resolve_agent`: "auto" is the folder
+  NAVIGATOR_WEIGHTS when it holds a checkpoint, else "scripted"; a baseline name or a folder
+  with checkpoints/ is itself.
+
+  Raises:
+    ValueError: neither a choice nor a folder with checkpoints/ (names the choices).
+  """
+  if agent == "auto":
+    return NAVIGATOR_WEIGHTS if pipelines.has_checkpoint(NAVIGATOR_WEIGHTS) else "scripted"
+  if agent in navigator_eval.BASELINES or pipelines.has_checkpoint(agent):
+    return agent
+  raise ValueError(f"--agent={agent!r}: choose auto, {', '.join(navigator_eval.BASELINES)} "
+                   "or a navigator folder (a `jaxplore train navigator` workdir, with "
+                   "checkpoints/)")
 
 
 def make_speaker(spec: str, family: str) -> speaker_lib.Speaker:
@@ -113,15 +147,36 @@ def make_speaker(spec: str, family: str) -> speaker_lib.Speaker:
 
 
 def _speaker_record(image_size: int):
-  """Per-step outputs of the speaker and the report, besides `record_poses`: the eval job's
-  (`eval.episodes.record_views`: view at the CLIP's size, mean depth, visible fractions,
-  room, pose, area) and the full-size RGB view for the video."""
+  """Per-step outputs of the speaker and the report, besides `eval.navigator.record_step`
+  (the poses, area, collisions and, for a navigator, its global and local goal cells): the
+  eval job's (`eval.episodes.record_views`: view at the CLIP's size, mean depth, visible
+  fractions, room, pose, area) and the full-size RGB view for the video."""
   views = episodes_eval.record_views(image_size)
 
   def record(prev, new):
-    return {**mapper_eval.record_poses(prev, new), **views(prev, new),
+    return {**navigator_eval.record_step(prev, new), **views(prev, new),
             "rgb": new.env.obs["rgb"]}
   return record
+
+
+def _chunk_fn(agent: rollout.Agent, nav, nav_params: dict, chunk: int, record):
+  """(state, map params) -> (state, outputs [chunk, ...]) of one agent: `chunk` rollout
+  steps in one scan (the scripted explorer, nav None), or chunk / goal_every navigator
+  windows in one scan (`nav.navigator.run_window` on a batch of one). Not jitted."""
+  if nav is None:
+    return functools.partial(rollout.rollout, agent, steps=chunk, record=record)
+  windows = chunk // nav.cfg.goal_every
+
+  def run(state, map_params):
+    def window(s, _):
+      s, _, outs = nav_lib.run_window(agent, nav, nav_params, s, map_params, record)
+      return s, outs
+    s, outs = jax.lax.scan(window, jax.tree.map(lambda x: x[None], state), None,
+                           length=windows)
+    # [windows, 1, goal_every, ...] -> [chunk, ...]
+    return (jax.tree.map(lambda x: x[0], s),
+            jax.tree.map(lambda x: x[:, 0].reshape((chunk,) + x.shape[3:]), outs))
+  return run
 
 
 def explore(cfg: ExploreConfig) -> dict:
@@ -131,7 +186,12 @@ def explore(cfg: ExploreConfig) -> dict:
   env = LocoBotEnv(EnvConfig(noise=NoiseConfig(scale=cfg.noise)))
   pipeline = pipelines.select_mapping(cfg.mapper_checkpoint, env.config.camera,
                                       pose_input=cfg.pose_input)
-  agent = mapper_eval.explorer_agent(env, pipeline)
+  nav, nav_params, agent_name = navigator_eval.resolve_agent(
+      agent_choice(cfg.agent), env, pipeline, cfg.family)
+  if nav is not None and cfg.chunk % nav.cfg.goal_every:
+    raise ValueError(f"--config.chunk={cfg.chunk} must be a multiple of the navigator's "
+                     f"goal_every={nav.cfg.goal_every} (a compiled chunk runs whole windows)")
+  agent = navigator_eval.navigator_agent(env, pipeline, nav, nav_params)
   params = pipeline.params
   key, k_reset = jax.random.split(jax.random.PRNGKey(cfg.seed))
   t0 = time.time()
@@ -153,8 +213,8 @@ def explore(cfg: ExploreConfig) -> dict:
     raise ValueError(f"--speaker={cfg.speaker} checks drafted captions before it speaks: it "
                      "needs the captioner (--captioner-checkpoint auto or a workdir)")
   image_size = captioner.image_size if captioner is not None else 64
-  run = jax.jit(functools.partial(rollout.rollout, agent, steps=cfg.chunk,
-                                  record=_speaker_record(image_size)), donate_argnums=0)
+  run = jax.jit(_chunk_fn(agent, nav, nav_params, cfg.chunk, _speaker_record(image_size)),
+                donate_argnums=0)
   speak = jax.jit(lambda st, x, k: speaker_lib.speak_over(speaker, x, k, st))
   verify = (jax.jit(lambda st, x, d: speaker_lib.verify_over(speaker, x, d, st))
             if drafting else None)
@@ -252,7 +312,7 @@ def explore(cfg: ExploreConfig) -> dict:
   description = _describe(captioner, captions, embeddings, scene, cfg.steps,
                           float(o["area"][-1]) / inside)
   summary = dict(
-      scene=f"{cfg.family}/{cfg.split}/{cfg.index}", agent="scripted depth explorer",
+      scene=f"{cfg.family}/{cfg.split}/{cfg.index}", agent=agent_name,
       rooms=episodes_eval.scene_landmarks(scene)["rooms"],
       steps=int(cfg.steps), collisions=int(o["collided"].sum()),
       area_seen_m2=round(float(o["area"][-1]), 3),
@@ -283,14 +343,20 @@ def explore(cfg: ExploreConfig) -> dict:
       captioner=captioner_path or "none (no captioner weights)",
       speaker=speaker.spec, drafts_captioned=drafted[0] if drafting else None, **description,
       captions=[{k: v for k, v in c.items() if k != "rgb"} for c in captions])
-  from jaxplore.report.episode import mapping_section, write_report
+  from jaxplore.report import episode as report_lib
   os.makedirs(out, exist_ok=True)
-  section = mapping_section(out, np.asarray(registration.decode_map(pred_map)),
-                            np.asarray(gt_map), traj, pipeline.cfg.global_.cell_size, summary)
+  pred = np.asarray(registration.decode_map(pred_map))
+  cell = pipeline.cfg.global_.cell_size
+  sections = [report_lib.mapping_section(out, pred, np.asarray(gt_map), traj, cell, summary)]
+  if nav is not None:     # a planner agent: its goals (goals.png, goals.json)
+    summary["global_goals"] = len(report_lib.goal_runs(o["goal"], nav.cfg.goal_every))
+    sections.append(report_lib.goals_section(out, pred, traj["estimate"], o["goal"],
+                                             o["local_goal"], nav.cfg.goal_every, cell,
+                                             summary))
   views = (np.concatenate([views0[None], o["rgb"]]) if cfg.video else None)
-  report = write_report(out, scene, summary, poses, o["area"], frames,
-                        env.config.camera.max_depth, extra_sections=[section],
-                        captions=captions, views=views)
+  report = report_lib.write_report(out, scene, summary, poses, o["area"], frames,
+                                   env.config.camera.max_depth, extra_sections=sections,
+                                   captions=captions, views=views)
   summary["report"] = report
   return summary
 

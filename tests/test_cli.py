@@ -58,3 +58,35 @@ def test_bad_input_is_a_clear_error(capsys):
   assert "--steps=0 must be >= 1" in capsys.readouterr().err
   assert cli.main(["scene", "--index", "100000", "--out", "/tmp/x"]) == 2
   assert "valid indices" in capsys.readouterr().err
+
+
+def test_explore_frontier_agent_reports_goals(tmp_path, capsys):
+  """--agent frontier: the Table 1 baseline drives; its goals are on the report's map."""
+  out = tmp_path / "frontier"
+  assert cli.main(["explore", "--agent", "frontier", "--steps", "30", "--frame-every", "30",
+                   "--captioner-checkpoint", "none", "--config.video=False",
+                   "--out", str(out)]) == 0
+  summary = json.loads((out / "episode.json").read_text())
+  assert summary["agent"] == "frontier goals + planner" and summary["steps"] == 30
+  assert summary["area_seen_m2"] > 1.0 and 0 < summary["map_iou"] <= 1
+  goals = json.loads((out / "goals.json").read_text())
+  assert goals["goal_every"] == 25
+  # 30 steps = two windows (decisions at steps 0 and 25); one goal run if kept, else two.
+  runs = goals["goals"]
+  assert summary["global_goals"] == len(runs) and 1 <= len(runs) <= 2
+  assert runs[0]["step"] == 0 and [g["number"] for g in runs] == list(range(1, len(runs) + 1))
+  assert sum(g["windows"] for g in runs) == 2
+  for g in runs:     # map-frame metres of the goal cell (c = 480, 0.05 m cells)
+    assert g["xy_m"] == [round((g["cell"][1] - 480) * 0.05, 3),
+                         round((g["cell"][0] - 480) * 0.05, 3)]
+  html = (out / "report.html").read_text()
+  assert os.path.getsize(out / "goals.png") > 0 and 'src="goals.png"' in html
+  assert "frontier goals + planner" in html
+
+
+def test_bad_agent_is_a_clear_error(tmp_path, capsys):
+  assert cli.main(["explore", "--agent", str(tmp_path / "nope"), "--steps", "5"]) == 2
+  err = capsys.readouterr().err.strip().splitlines()
+  assert len(err) == 1 and "--agent=" in err[0]
+  for choice in ("auto", "frontier", "random", "scripted", "navigator folder"):
+    assert choice in err[0]

@@ -173,6 +173,135 @@ def mapping_section(out_dir: str, pred: np.ndarray, gt: np.ndarray, trajectories
           f'<img src="trajectories.png">')
 
 
+def goal_runs(goal_cells: np.ndarray, goal_every: int) -> list[dict]:
+  """The global goals of a planner agent's episode, in the order they were chosen.
+
+  Args:
+    goal_cells: [T, 2] int (row, col) the global goal in use after each step (`eval.
+      navigator.record_step`'s 'goal'); a window's goal is chosen before its first step.
+    goal_every: env steps per window (`NavigatorConfig.goal_every`).
+
+  Returns:
+    One dict per run of consecutive windows with the same goal (the frontier rule keeps its
+    goal until it is reached, blocked or timed out): 'number' (1..), 'step' (env steps taken
+    when it was chosen: the run's first window start), 'windows' (how many it lasted),
+    'cell' [row, col].
+  """
+  g = np.asarray(goal_cells).reshape(-1, 2)
+  runs: list[dict] = []
+  for t in range(0, len(g), goal_every):
+    cell = [int(g[t, 0]), int(g[t, 1])]
+    if runs and runs[-1]["cell"] == cell:
+      runs[-1]["windows"] += 1
+      continue
+    runs.append(dict(number=len(runs) + 1, step=t, windows=1, cell=cell))
+  return runs
+
+
+def plot_goals(path: str, pred: np.ndarray, trajectory: np.ndarray, goals: list[dict],
+               local_goal_cells: np.ndarray, cell_size: float, title: str = "") -> None:
+  """A planner agent's goals on its predicted map: the path driven (estimated pose, the frame
+  the agent's map and goals live in), each global goal (a numbered star coloured by the step
+  it was chosen, a thin line from where it was chosen), and the local goals (small dots,
+  same colour scale).
+
+  Args:
+    pred: [M, M, 2] float32 predicted (obstacle, explored) probabilities.
+    trajectory: [T + 1, 3] map-frame estimated poses (m, rad), the start first.
+    goals: `goal_runs`' dicts ('number', 'step', 'cell').
+    local_goal_cells: [T, 2] int (row, col) the local goal after each step.
+    cell_size: metres per cell (map convention as in `plot_maps`).
+  """
+  import matplotlib
+  matplotlib.use("Agg")
+  import matplotlib.pyplot as plt
+  from matplotlib import colormaps, colors as mcolors
+  m = pred.shape[0]
+  c = m // 2
+  tr = np.asarray(trajectory, np.float64)
+  steps = len(tr) - 1
+  lg = np.asarray(local_goal_cells).reshape(-1, 2)
+  shown = pred[..., 1] > 0.5
+  marks = np.zeros_like(shown)
+  gc = np.asarray([g["cell"] for g in goals], np.int64).reshape(-1, 2)
+  path_cells = np.clip(np.round(tr[:, [1, 0]] / cell_size).astype(np.int64) + c, 0, m - 1)
+  for cells in (gc, lg, path_cells):
+    marks[np.clip(cells[:, 0], 0, m - 1), np.clip(cells[:, 1], 0, m - 1)] = True
+  rs, cs = _map_crop([shown, marks], margin=20)
+  r0, r1 = rs.start or 0, rs.stop or m
+  c0, c1 = cs.start or 0, cs.stop or m
+  extent = ((c0 - c - 0.5) * cell_size, (c1 - c - 0.5) * cell_size,
+            (r0 - c - 0.5) * cell_size, (r1 - c - 0.5) * cell_size)
+  xy = lambda cells: (np.asarray(cells, np.float64)[:, ::-1] - c) * cell_size
+  cmap, norm = colormaps["plasma"], mcolors.Normalize(0, max(steps, 1))
+  aspect = (r1 - r0) / max(c1 - c0, 1)
+  fig, ax = plt.subplots(figsize=(7.5, max(4.0, 6.5 * aspect) + 0.6), dpi=110)
+  ax.imshow(predicted_map_rgb(pred)[rs, cs], origin="lower", extent=extent,
+            interpolation="nearest")
+  ax.plot(tr[:, 0], tr[:, 1], "-", color="0.1", lw=1.4, alpha=0.85, zorder=2,
+          label="path driven (estimated pose)")
+  ax.plot(tr[0, 0], tr[0, 1], "k^", ms=8, zorder=6, label="start")
+  if len(lg):       # one dot per distinct consecutive local goal (it moves every step)
+    keep = np.ones(len(lg), bool)
+    keep[1:] = np.any(lg[1:] != lg[:-1], axis=1)
+    p = xy(lg[keep])
+    ax.scatter(p[:, 0], p[:, 1], s=18, c=np.flatnonzero(keep) + 1, cmap=cmap, norm=norm,
+               edgecolors="white", linewidths=0.4, zorder=3, label="local goals")
+  if goals:
+    p, t = xy(gc), np.asarray([g["step"] for g in goals])
+    at = tr[np.clip(t, 0, steps), :2]
+    for (x0, y0), (x1, y1), tt in zip(at, p, t):
+      ax.plot([x0, x1], [y0, y1], "--", color=cmap(norm(tt)), lw=0.9, alpha=0.8, zorder=3)
+    ax.scatter(at[:, 0], at[:, 1], s=22, c=t, cmap=cmap, norm=norm, marker="o",
+               edgecolors="black", linewidths=0.6, zorder=4)
+    ax.scatter(p[:, 0], p[:, 1], s=260, c=t, cmap=cmap, norm=norm, marker="*",
+               edgecolors="black", linewidths=0.8, zorder=5, label="global goals (number)")
+    for g, (x, y) in zip(goals, p):
+      ax.annotate(str(g["number"]), (x, y), xytext=(5, 5), textcoords="offset points",
+                  fontsize=8, weight="bold", zorder=7,
+                  bbox=dict(boxstyle="round,pad=0.15", fc="white", ec="0.3", alpha=0.85))
+  sm = plt.cm.ScalarMappable(norm=norm, cmap=cmap)
+  fig.colorbar(sm, ax=ax, fraction=0.04, pad=0.02, label="step chosen")
+  ax.set_xlim(extent[0], extent[1]); ax.set_ylim(extent[2], extent[3])
+  ax.set_aspect("equal"); ax.set_xlabel("x (m, start heading)"); ax.set_ylabel("y (m)")
+  ax.legend(loc="best", fontsize=7, framealpha=0.85)
+  ax.set_title(title or "Goals on the predicted map", fontsize=9)
+  fig.tight_layout(); fig.savefig(path); plt.close(fig)
+
+
+def goals_section(out_dir: str, pred: np.ndarray, trajectory: np.ndarray,
+                  goal_cells: np.ndarray, local_goal_cells: np.ndarray, goal_every: int,
+                  cell_size: float, summary: dict) -> str:
+  """Writes goals.png and goals.json (`goal_runs`, with each goal's map-frame position and
+  where it was chosen) into out_dir; returns the report's HTML section.
+
+  Args as in `goal_runs` and `plot_goals`; summary supplies the agent's name.
+  """
+  goals = goal_runs(goal_cells, goal_every)
+  tr = np.asarray(trajectory, np.float64)
+  c = pred.shape[0] // 2
+  for g in goals:
+    g["xy_m"] = [round((g["cell"][1] - c) * cell_size, 3),
+                 round((g["cell"][0] - c) * cell_size, 3)]
+    g["chosen_at_xy_m"] = [round(float(v), 3) for v in tr[min(g["step"], len(tr) - 1), :2]]
+  with open(os.path.join(out_dir, "goals.json"), "w") as f:
+    json.dump(dict(goal_every=goal_every, goals=goals), f, indent=1)
+  agent = html.escape(str(summary.get("agent", "agent")))
+  plot_goals(os.path.join(out_dir, "goals.png"), pred, tr, goals, local_goal_cells, cell_size,
+             title=f"{agent}: {len(goals)} global goals (a decision every {goal_every} steps)")
+  rows = "".join(f"<tr><td>{g['number']}</td><td>{g['step']}</td><td>{g['windows']}</td>"
+                 f"<td>({g['xy_m'][0]:.2f}, {g['xy_m'][1]:.2f})</td></tr>" for g in goals)
+  return (f"<h2>Goals on the predicted map</h2><p>Agent: {agent}. Every {goal_every} steps "
+          "it chooses a global goal (stars, numbered in order, coloured by the step it was "
+          "chosen; the dashed line starts where it was chosen) and the planner a path to it; "
+          "the local goals (small dots, same colours) are the points of the planned path, "
+          "within the planner's local-goal distance (1.25 m by default), it steered to; the black line is the path driven, at the estimated pose (the frame of "
+          'its map and goals).</p><img src="goals.png" alt="global goals, local goals and the '
+          'path on the predicted map"><details><summary>Global goals (<a href="goals.json">'
+          "goals.json</a>)</summary><table><tr><th>#</th><th>chosen at step</th><th>windows"
+          f"</th><th>goal (x, y) m</th></tr>{rows}</table></details>")
+
+
 def plot_caption_map(path: str, scene: types.Scene, trajectory: np.ndarray,
                      captions: list[dict], title: str = "") -> None:
   """Where each caption was said: the apartment (rooms by type), the path, numbered markers.
