@@ -29,11 +29,16 @@ calls of a navigator step (explore, the trainer and the evaluation all use `run_
 The agent-level reward (`make_reward_hook`, `rollout.AgentReward`) gives per step:
   'exploration'  the Table 1 reward chosen by name (`jaxplore.rewards`), raw per step (the
                  trainer sums it over the window and scales it for the global policy);
-  'local'        d(t) - d(t+1) + reach_bonus * [d(t+1) <= reach_distance] -
-                 collision_penalty * collided: the decrease of the geodesic distance to the
-                 local goal (metres; both read on the local field the action was taken
-                 with, `Plan.local_field`), 0 where either distance is undefined (off the
-                 field's window or blocked).
+  'local'        d(t) - d(t+1) + reach_bonus * arrived - collision_penalty * collided
+                 (`progress_reward`): the decrease of the geodesic distance to the local goal
+                 (metres; both read on the local field the action was taken with,
+                 `Plan.local_field`); where either cell has no geodesic distance (off the
+                 field's window, or a cell blocked by the obstacles' dilation) both
+                 distances are the straight-line ones to the local goal's cell instead, so
+                 walking away from the goal still costs. `arrived`: the step entered the
+                 reach_distance disc (d(t) > reach_distance >= d(t+1)) for the first time
+                 in the window; the bonus is paid once per window, never for standing at
+                 the goal (a goal the planner put on the agent's own cell paid 0.5 a step).
 """
 from __future__ import annotations
 
@@ -362,11 +367,17 @@ def make_policy(nav: Navigator, params: dict, deterministic: bool = False):
 
 def local_value(nav: Navigator, params: dict, nstate: NavigatorState,
                 observation: Observation) -> jax.Array:
-  """[] float32 the local critic's value of the current observation (bootstrap)."""
+  """[] float32 the local critic's value of the current observation (bootstrap).
+
+  At a window's end since_goal is goal_every, a time the policy never acts at (it sees
+  0 .. goal_every - 1): the critic is asked at goal_every - 1, the nearest time it was
+  trained on, not at an embedding no sample ever reached.
+  """
   plan = planner_lib.advance(nstate.plan, observation.pose, nav.map_size, nav.cfg.planner)
+  time = jnp.minimum(nstate.since_goal, nav.cfg.goal_every - 1)
   obs = policies.local_policy_input(observation.sensors["rgb"], observation.sensors["depth"],
                                     local_goal_polar(plan, observation.pose),
-                                    nstate.since_goal, nav.cfg.local_policy)
+                                    time, nav.cfg.local_policy)
   return _merge(nav.local_graph, params["local"])(obs)[1]
 
 
@@ -402,20 +413,47 @@ def run_window(agent: rollout.Agent, nav: Navigator, params: dict, state: AgentS
 # Rewards.
 
 
-def local_reward(nav: Navigator, prev: AgentState, new: AgentState) -> jax.Array:
-  """The local policy's reward of the step prev -> new (module docstring), [] float32."""
+def progress_reward(cfg: NavigatorConfig, geodesic: tuple[jax.Array, jax.Array],
+                    straight: tuple[jax.Array, jax.Array], collided: jax.Array,
+                    reached: jax.Array) -> tuple[jax.Array, jax.Array]:
+  """The local reward of one step from its distances (module docstring, 'local').
+
+  Args:
+    cfg: the navigator's settings (reach_distance, reach_bonus, collision_penalty).
+    geodesic: (d(t), d(t+1)) [] float32 m, the geodesic distances to the local goal before
+      and after the step (inf where undefined).
+    straight: (e(t), e(t+1)) [] float32 m, the straight-line distances to it (the fallback
+      where either geodesic one is inf).
+    collided: [] bool the step was blocked.
+    reached: [] bool the local goal was already reached in this window.
+
+  Returns:
+    (reward [] float32, reached after the step [] bool).
+  """
+  ok = jnp.isfinite(geodesic[0]) & jnp.isfinite(geodesic[1])
+  d0 = jnp.where(ok, geodesic[0], straight[0])
+  d1 = jnp.where(ok, geodesic[1], straight[1])
+  arrived = (d1 <= cfg.reach_distance) & (d0 > cfg.reach_distance) & ~reached
+  reward = d0 - d1 + cfg.reach_bonus * arrived - cfg.collision_penalty * collided
+  return reward.astype(jnp.float32), reached | arrived
+
+
+def local_reward(nav: Navigator, prev: AgentState, new: AgentState,
+                 reached: jax.Array | bool = False) -> tuple[jax.Array, jax.Array]:
+  """The local policy's reward of the step prev -> new (`progress_reward`).
+
+  reached: the local goal was reached earlier in this window (`RewardState.reached`; the
+  hook resets it at a window's first step). Returns (reward [] float32, reached [] bool).
+  """
   cfg = nav.cfg
   plan = new.policy.plan   # the plan the action was taken with
   m = nav.map_size
-  d0 = planner_lib.geodesic_distance_to(plan.local_field, _cell(prev.maps.pose, m, cfg.planner),
-                                        plan.local_origin)
-  d1 = planner_lib.geodesic_distance_to(plan.local_field, _cell(new.maps.pose, m, cfg.planner),
-                                        plan.local_origin)
-  ok = jnp.isfinite(d0) & jnp.isfinite(d1)
-  progress = jnp.where(ok, d0 - d1, 0.0)
-  reached = ok & (d1 <= cfg.reach_distance)
-  return (progress + cfg.reach_bonus * reached
-          - cfg.collision_penalty * new.env.collided).astype(jnp.float32)
+  cells = [_cell(s.maps.pose, m, cfg.planner) for s in (prev, new)]
+  geodesic = tuple(planner_lib.geodesic_distance_to(plan.local_field, c, plan.local_origin)
+                   for c in cells)
+  straight = tuple(cfg.planner.cell_size * jnp.linalg.norm(
+      (c - plan.local_goal_cell).astype(jnp.float32)) for c in cells)
+  return progress_reward(cfg, geodesic, straight, new.env.collided, jnp.asarray(reached))
 
 
 def transition(prev: AgentState, new: AgentState, start_pose: jax.Array,
@@ -430,10 +468,12 @@ def transition(prev: AgentState, new: AgentState, start_pose: jax.Array,
 
 @struct.dataclass
 class RewardState:
-  """The hook's memory: the exploration reward's state and the episode's true start pose
-  (the map frame's origin, for ground-truth rewards only; the policies never read it)."""
+  """The hook's memory: the exploration reward's state, the episode's true start pose
+  (the map frame's origin, for ground-truth rewards only; the policies never read it) and
+  whether the window's local goal was reached (the bonus is paid once per window)."""
   inner: Any
   start_pose: jax.Array
+  reached: jax.Array = False
 
 
 def make_reward_hook(nav: Navigator, reward: Reward, reward_params: Any, map_cfg
@@ -448,16 +488,21 @@ def make_reward_hook(nav: Navigator, reward: Reward, reward_params: Any, map_cfg
     return transition(state, state, state.env.pose, window(state))
 
   def init(key, state):
-    return RewardState(reward.init(reward_params, key, first(state)), state.env.pose)
+    return RewardState(reward.init(reward_params, key, first(state)), state.env.pose,
+                       jnp.bool_(False))
 
   def step(rstate: RewardState, prev: AgentState, new: AgentState):
     r, inner, metrics = reward.step(reward_params, rstate.inner,
                                     transition(prev, new, rstate.start_pose, window(new)))
-    terms = {"exploration": r.astype(jnp.float32), "local": local_reward(nav, prev, new),
+    # since_goal is 1 after a window's first step (`make_policy` counts the step).
+    before = rstate.reached & (new.policy.since_goal > 1)
+    local, reached = local_reward(nav, prev, new, before)
+    terms = {"exploration": r.astype(jnp.float32), "local": local,
              **{f"reward/{k}": v.astype(jnp.float32) for k, v in metrics.items()}}
-    return rstate.replace(inner=inner), terms
+    return rstate.replace(inner=inner, reached=reached), terms
 
   def reset(rstate: RewardState, state: AgentState):
-    return RewardState(reward.reset(reward_params, rstate.inner, first(state)), state.env.pose)
+    return RewardState(reward.reset(reward_params, rstate.inner, first(state)), state.env.pose,
+                       jnp.bool_(False))
 
   return AgentReward(init=init, step=step, reset=reset)

@@ -57,14 +57,25 @@ from jaxplore.train import loop
 
 def navigator_config(c: ml_collections.ConfigDict, goal_source="policy",
                      local_control="policy") -> nav_lib.NavigatorConfig:
-  """The NavigatorConfig of a run config's `navigator` group."""
+  """The NavigatorConfig of a run config's `navigator` group.
+
+  Optional keys (absent: the `LocalPolicyConfig` / `PlannerConfig` defaults): angle_bins,
+  distance_bins, time_bins, embed_dim, hidden (the local policy's goal encoding and width;
+  configs/navigator/cpu.py uses coarse bins so that a short run can learn), local_window
+  (the local-goal field's side, cells).
+  """
   n = c.navigator
+  more = lambda names: {k: n[k] for k in names if k in n}
   planner = planner_lib.PlannerConfig(crop=n.crop, local_goal_distance=n.local_goal_distance,
-                                      max_iterations=n.max_iterations)
+                                      max_iterations=n.max_iterations,
+                                      **more(("local_window",)))
+  local = policies.LocalPolicyConfig(
+      view_size=n.view_size, compute_dtype=n.dtype,
+      **more(("angle_bins", "distance_bins", "time_bins", "embed_dim", "hidden")))
   return nav_lib.NavigatorConfig(
       goal_source=goal_source, local_control=local_control, goal_every=n.goal_every,
       global_policy=policies.GlobalPolicyConfig(grid=n.grid, compute_dtype=n.dtype),
-      local_policy=policies.LocalPolicyConfig(view_size=n.view_size, compute_dtype=n.dtype),
+      local_policy=local,
       planner=planner, frontier=frontier_lib.FrontierConfig(planner=planner),
       reach_distance=n.reach_distance, reach_bonus=n.reach_bonus,
       collision_penalty=n.collision_penalty)
@@ -74,7 +85,9 @@ def ppo_config(g: ml_collections.ConfigDict) -> ppo.PPOConfig:
   return ppo.PPOConfig(learning_rate=g.learning_rate, epochs=g.epochs,
                        minibatches=g.minibatches, entropy_coef=g.entropy_coef,
                        clip_eps=g.clip_eps, gamma=g.gamma, gae_lambda=g.gae_lambda,
-                       value_coef=g.value_coef, max_grad_norm=g.max_grad_norm)
+                       value_coef=g.value_coef, max_grad_norm=g.max_grad_norm,
+                       **{k: g[k] for k in ("clip_value_loss", "normalize_advantages")
+                          if k in g})
 
 
 @dataclasses.dataclass(frozen=True)
@@ -177,6 +190,16 @@ def _to_time_major(x: jax.Array) -> jax.Array:
   return jnp.swapaxes(x, 1, 2).reshape((w * k, b) + x.shape[3:])
 
 
+def window_rewards(rewards: jax.Array, windows: int, scale: float) -> jax.Array:
+  """[W, B] global rewards: scale x the sum of each window's per-step rewards.
+
+  rewards: [T, B] time-major per-step rewards (`_to_time_major`: step t belongs to window
+  t // (T / W)); windows: W, a divisor of T.
+  """
+  t, b = rewards.shape
+  return scale * rewards.reshape(windows, t // windows, b).sum(axis=1)
+
+
 def make_collect(parts: Parts, pool, seed: int, mesh=None):
   """collect(state, step) -> the iteration's rollout (module docstring, steps 1-2): a dict of
   the final AgentStates 'final' [B], the windows' global samples 'global' [W, B, ...], the
@@ -257,7 +280,7 @@ def make_iteration(parts: Parts, pool, seed: int, mesh=None):
                                truncation_values=jnp.broadcast_to(v_local, (T, b)))
     # Global: W windows; a window's reward is the scaled sum of its exploration rewards.
     r_expl = outs["rewards"]["exploration"]
-    r_global = parts.reward_scale * r_expl.reshape(W, T // W, b).sum(axis=1)
+    r_global = window_rewards(r_expl, W, parts.reward_scale)
     last_w = (jnp.arange(W) == W - 1)[:, None] & jnp.ones((1, b), bool)
     adv_g, ret_g = gae_lib.gae(r_global, g["value"], last_w, last_w, v_global,
                                parts.global_ppo.gamma, parts.global_ppo.gae_lambda,
