@@ -43,3 +43,17 @@ def test_xla_flops_is_none_where_nothing_counts():
     def cost_analysis(self):
       return None
   assert common.xla_flops(Opaque()) is None
+
+
+def test_append_csv_takes_the_union_of_row_keys_and_widens_an_old_header(tmp_path):
+  import csv
+  path = str(tmp_path / "rows.csv")
+  common.append_csv(path, [dict(mode="env", fps=1.0), dict(mode="eval", fps=2.0, stage=0.5)])
+  common.append_csv(path, [dict(mode="env", fps=3.0)])                 # a subset: appended
+  common.append_csv(path, [dict(mode="train", fps=4.0, x_ans=9.0)])    # a new key: widened
+  with open(path, newline="") as f:
+    reader = csv.DictReader(f)
+    rows = list(reader)
+  assert reader.fieldnames == ["mode", "fps", "stage", "x_ans"]
+  assert [r["mode"] for r in rows] == ["env", "eval", "env", "train"]
+  assert rows[0]["stage"] == "" and rows[1]["stage"] == "0.5" and rows[3]["x_ans"] == "9.0"

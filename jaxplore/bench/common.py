@@ -96,6 +96,32 @@ def sweep(modes, batches, measure: Callable[[str, int], dict],
   return rows
 
 
+def append_csv(path: str, rows: list[dict]) -> None:
+  """Appends rows to a CSV whose columns are the union of every row's keys (first-seen order).
+
+  Rows of one bench may differ in keys (a stage delta only where there is a previous stage);
+  missing values are written empty. A file whose header lacks some of the new keys is
+  rewritten once with the wider header, its old rows kept as they were.
+  """
+  fields = list(dict.fromkeys(k for r in rows for k in r))
+  old_rows: list[dict] = []
+  rewrite = not os.path.exists(path)
+  if not rewrite:
+    with open(path, newline="") as f:
+      reader = csv.DictReader(f)
+      header = list(reader.fieldnames or [])
+      if set(fields) <= set(header):
+        fields = header
+      else:
+        old_rows, rewrite = list(reader), True
+        fields = header + [k for k in fields if k not in header]
+  with open(path, "w" if rewrite else "a", newline="") as f:
+    w = csv.DictWriter(f, fieldnames=fields, restval="")
+    if rewrite:
+      w.writeheader()
+    w.writerows(old_rows + rows)
+
+
 def finish(rows: list[dict], command: str, csv_path: str | None, print_json: bool) -> list[dict]:
   """Stamps rows with date, commit and command; appends them to csv_path; prints JSON."""
   stamp = datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds")
@@ -103,12 +129,7 @@ def finish(rows: list[dict], command: str, csv_path: str | None, print_json: boo
   for r in rows:
     r.update(date=stamp, commit=sha, command=command)
   if csv_path and rows:
-    new = not os.path.exists(csv_path)
-    with open(csv_path, "a", newline="") as f:
-      w = csv.DictWriter(f, fieldnames=list(rows[0]))
-      if new:
-        w.writeheader()
-      w.writerows(rows)
+    append_csv(csv_path, rows)
   if print_json:
     print(json.dumps(rows, indent=1))
   return rows
