@@ -61,6 +61,11 @@ class PPOConfig:
     learning_rate: Adam step size; adam_eps: Adam epsilon (1e-5, habitat-baselines').
     normalize_advantages: standardise the advantages of each minibatch.
     clip_value_loss: use the clipped value loss (module docstring) instead of plain MSE.
+    unroll: unroll the epochs x minibatches loops (a straight program, not nested while
+      loops). For XLA's CPU backend: there a conv's gradient inside a while loop runs
+      ~27x slower than the same ops outside one (measured: 4 epochs x 4 minibatches of
+      256 `LocalPolicy` samples, 23 s rolled, 0.85 s unrolled, one core); it costs
+      compile time (~20 s there). Leave it off on accelerators.
   """
   clip_eps: float = 0.2
   epochs: int = 4
@@ -74,6 +79,7 @@ class PPOConfig:
   adam_eps: float = 1e-5
   normalize_advantages: bool = True
   clip_value_loss: bool = True
+  unroll: bool = False
 
   def __post_init__(self):
     checks = {
@@ -246,10 +252,11 @@ def ppo_update(params: nnx.State, opt_state: optax.OptState, batch: Batch, key: 
 
   def epoch(carry, k):
     order = jax.random.permutation(k, n).reshape(cfg.minibatches, size)
-    return jax.lax.scan(minibatch_step, carry, order)
+    return jax.lax.scan(minibatch_step, carry, order, unroll=cfg.unroll)
 
   (params, opt_state), metrics = jax.lax.scan(epoch, (params, opt_state),
-                                              jax.random.split(key, cfg.epochs))
+                                              jax.random.split(key, cfg.epochs),
+                                              unroll=cfg.unroll)
   # metrics: [epochs, minibatches] each.
   out = {k: v.mean() for k, v in metrics.items()}
   out["approx_kl_last_epoch"] = metrics["approx_kl"][-1].mean()

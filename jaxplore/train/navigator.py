@@ -86,8 +86,8 @@ def ppo_config(g: ml_collections.ConfigDict) -> ppo.PPOConfig:
                        minibatches=g.minibatches, entropy_coef=g.entropy_coef,
                        clip_eps=g.clip_eps, gamma=g.gamma, gae_lambda=g.gae_lambda,
                        value_coef=g.value_coef, max_grad_norm=g.max_grad_norm,
-                       **{k: g[k] for k in ("clip_value_loss", "normalize_advantages")
-                          if k in g})
+                       **{k: g[k] for k in ("clip_value_loss", "normalize_advantages",
+                                            "unroll") if k in g})
 
 
 @dataclasses.dataclass(frozen=True)
