@@ -13,7 +13,8 @@ rates 1e-3 (local) and 5e-4 (global); the local critic's targets are not clipped
 the 0.2 value clip its value could move 0.2 a PPO update towards returns of several
 metres) and its discount is 0.95 (its goal moves every step: a short horizon).
 PPO runs unrolled (`PPOConfig.unroll`: XLA's CPU backend runs a conv gradient inside a
-while loop ~27x slower).
+while loop ~27x slower): 4.5 s an iteration (0.225 it/s steady, first call 100 s, measured
+resuming runs/nav-cpu), 3.9x the 17.4 s of the rolled loops, ~500 iterations in 40 min.
 
 Measured (runs/nav-cpu, one contended core of the 2-core dev machine, before `unroll`:
 15-19 s an iteration of 800 frames, first call 96 s, 128 iterations = 102,400 frames in
