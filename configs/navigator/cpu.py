@@ -29,7 +29,8 @@ Measured (runs/nav-cpu, one contended core of the 2-core dev machine, before `un
   `jaxplore evaluate navigator --family small --split val --episodes 4 --steps 300
   --mapper-checkpoint none` (the evaluation's 128 x 128 camera, resampled to the 36 x 36
   view; the baselines with their default planner): AS 51.5 m2 (random goals 33.8,
-  frontier 47.4), IoU 0.381 (0.236, 0.373); 4 episodes, so +-5 m2 is within the noise.
+  frontier 47.4), IoU 0.381 (0.236, 0.373); with --episodes 8: AS 46.4 (random 31.6,
+  frontier 46.5), IoU 0.325 (0.237, 0.340): it beats random goals and ties frontier.
 """
 from jaxplore.train.config import load_base
 
