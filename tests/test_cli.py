@@ -8,7 +8,7 @@ from jaxplore import cli
 def test_explore_writes_report(tmp_path, capsys):
   """The main job on the shipped weights: report, metrics, and the speaker's captions."""
   out = tmp_path / "run"
-  assert cli.main(["explore", "--steps", "25", "--frame-every", "10", "--out", str(out)]) == 0
+  assert cli.main(["explore", "--steps", "50", "--frame-every", "25", "--out", str(out)]) == 0
   printed = capsys.readouterr()
   summary = json.loads((out / "episode.json").read_text())
   # weights/captioner/ ships with the repo, so the default speaker (--speaker auto: the
@@ -18,8 +18,8 @@ def test_explore_writes_report(tmp_path, capsys):
   steps = [c["step"] for c in summary["captions"]]
   assert summary["speaker"] == speaker.parse_speaker("verified", "small").spec
   assert steps == sorted(steps) and steps and len(set(steps)) == len(steps)
-  assert all(1 <= s <= 25 for s in steps) and summary["captions_spoken"] == len(steps)
-  assert len(steps) <= summary["drafts_captioned"] <= 25
+  assert all(1 <= s <= 50 for s in steps) and summary["captions_spoken"] == len(steps)
+  assert len(steps) <= summary["drafts_captioned"] <= 50
   said: set[str] = set()
   for c in summary["captions"]:            # each spoken caption names a landmark not yet said
     assert set(c["nouns"]) - said and c["clip_s"] >= speaker.PRESETS["small"]["min_clip_s"]
@@ -33,8 +33,21 @@ def test_explore_writes_report(tmp_path, capsys):
   for key in ("steps", "collisions", "area_seen_m2", "area_seen_percent", "path_length_m",
               "Loq_percent", "Cov", "Div", "CLIP-S", "ED-S"):
     assert key in summary
-  assert summary["steps"] == 25 and summary["area_seen_m2"] > 1.0
+  assert summary["steps"] == 50 and summary["area_seen_m2"] > 1.0
   assert 0 < summary["area_seen_percent"] <= 100
+  # The default agent is the shipped navigator (weights/navigator), its goals on the report.
+  assert summary["agent"].endswith("weights/navigator (coverage)") and summary["global_goals"] == 2
+  assert os.path.getsize(out / "goals.png") > 0 and "goals.png" in html
+  # explore's numbers, pinned (CPU, 2 cores, measured at 547c85b with the shipped navigator,
+  # mapper and captioner): a change of code that moves them changes results and must say so
+  # (update these with the measured reason in benchmarks/README.md). The tolerances allow
+  # another CPU's float rounding, not a different trajectory.
+  pinned = dict(area_seen_m2=(28.33, 0.3), map_iou=(0.1244, 0.005), map_acc_m2=(27.153, 0.3),
+                map_as_m2=(18.705, 0.2), pose_final_m=(0.0625, 0.005),
+                map_outside_free_m2=(2.735, 0.1), path_length_m=(4.546, 0.05))
+  for key, (value, tol) in pinned.items():
+    assert abs(summary[key] - value) <= tol, (key, summary[key], value)
+  assert summary["collisions"] == 1 and summary["captions_spoken"] == 5
   for name in ("report.html", "floorplan.png", "area.png", "frame_000.png", "episode.mp4",
                "captions_map.png"):
     assert os.path.getsize(out / name) > 0

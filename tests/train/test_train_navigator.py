@@ -106,3 +106,25 @@ def test_bad_configs_fail_clearly():
   with pytest.raises(ValueError, match="neither one of"):
     from jaxplore.eval.navigator import NavigatorEvalConfig
     NavigatorEvalConfig(checkpoint="nowhere")
+
+
+def test_shipped_navigator_keeps_the_policies_only(runs, tmp_path):
+  import importlib.util
+  root = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
+  spec = importlib.util.spec_from_file_location(
+      "ship_navigator", os.path.join(root, "scripts", "ship_navigator.py"))
+  ship = importlib.util.module_from_spec(spec)
+  spec.loader.exec_module(ship)
+  out = str(tmp_path / "weights" / "navigator")
+  ship.main(["--workdir", runs["straight"], "--out", out, "--command", "tiny"])
+  a, side = _params(runs["straight"])
+  b, shipped_side = _params(out)
+  assert shipped_side == side
+  for x, y in zip(jax.tree.leaves(a), jax.tree.leaves(b)):
+    np.testing.assert_array_equal(x, y)
+  from jaxplore import checkpoint as ckpt_lib
+  raw = ckpt_lib.Checkpointer(out, create=False).restore_raw()
+  assert raw and all(k.startswith(("global/", "local/")) for k in raw)   # no optimiser state
+  manifest = json.load(open(os.path.join(out, "MANIFEST.json")))
+  assert manifest["command"] == "tiny" and manifest["step"] == 2
+  assert ckpt_lib.files_over_limit(out) == []
