@@ -15,8 +15,9 @@ NEW_KEYS = ("map_iou", "map_iou_free", "map_iou_occupied", "map_acc_m2", "map_as
 
 def test_explore_reports_map_and_pose_metrics(tmp_path):
   out = str(tmp_path / "ep")
+  # The scripted agent: any chunk (a navigator's chunk is whole 25-step goal windows).
   summary = explore(ExploreConfig(steps=20, chunk=10, frame_every=10, out=out,
-                                mapper_checkpoint="none"))
+                                mapper_checkpoint="none", agent="scripted"))
   with open(os.path.join(out, "episode.json")) as f:
     ep = json.load(f)
   for k in NEW_KEYS:
