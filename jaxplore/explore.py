@@ -338,6 +338,7 @@ def explore(cfg: ExploreConfig) -> dict:
       # The pose map (pose_input="projection") is a second global map.
       map_bytes_per_env=registration.global_map_bytes(pipeline.cfg.global_)
       * (2 if pipeline.cfg.pose_input == "projection" else 1),
+      map_state_bytes=_map_state_bytes(state),
       wall_seconds=round(wall, 2), compile_and_first_chunk_seconds=round(compile_s, 2),
       device=jax.devices()[0].device_kind,
       captioner=captioner_path or "none (no captioner weights)",
@@ -359,6 +360,21 @@ def explore(cfg: ExploreConfig) -> dict:
                                    captions=captions, views=views)
   summary["report"] = report
   return summary
+
+
+def _map_state_bytes(state) -> dict[str, int]:
+  """Bytes of every per-env map the episode carried, from the arrays themselves: the global
+  map, the pose estimator's map (pose_input="projection"), the oracle map (AS, evaluation
+  only) and a navigator's visited / self-seen / collision maps, with their total."""
+  nbytes = lambda x: 0 if x is None else int(np.asarray(x).nbytes)
+  out = dict(global_map=nbytes(state.maps.global_map),
+             pose_map=nbytes(getattr(state.maps, "pose_map", None)),
+             oracle_map=nbytes(state.oracle.global_map) if state.oracle is not None else 0)
+  policy = state.policy
+  out["navigator_maps"] = sum(nbytes(getattr(policy, k, None))
+                              for k in ("visited", "self_seen", "collision"))
+  out["total"] = sum(out.values())
+  return out
 
 
 def _describe(captioner, captions: list[dict], embeddings: list[np.ndarray], scene,

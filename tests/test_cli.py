@@ -48,6 +48,9 @@ def test_explore_writes_report(tmp_path, capsys):
   for key, (value, tol) in pinned.items():
     assert abs(summary[key] - value) <= tol, (key, summary[key], value)
   assert summary["collisions"] == 1 and summary["captions_spoken"] == 5
+  b = summary["map_state_bytes"]    # every per-env map, counted from the arrays
+  assert b["global_map"] == 961 * 961 * 2 and b["navigator_maps"] > 0 and b["oracle_map"] > 0
+  assert b["total"] == sum(v for k, v in b.items() if k != "total")
   for name in ("report.html", "floorplan.png", "area.png", "frame_000.png", "episode.mp4",
                "captions_map.png"):
     assert os.path.getsize(out / name) > 0
