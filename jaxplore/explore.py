@@ -154,8 +154,11 @@ def _speaker_record(image_size: int):
   views = episodes_eval.record_views(image_size)
 
   def record(prev, new):
-    return {**navigator_eval.record_step(prev, new), **views(prev, new),
-            "rgb": new.env.obs["rgb"]}
+    out = {**navigator_eval.record_step(prev, new), **views(prev, new),
+           "rgb": new.env.obs["rgb"]}
+    if isinstance(new.policy, nav_lib.NavigatorState):   # the planned path, for the report
+      out["plan_path"] = new.policy.plan.path
+    return out
   return record
 
 
@@ -353,7 +356,7 @@ def explore(cfg: ExploreConfig) -> dict:
     summary["global_goals"] = len(report_lib.goal_runs(o["goal"], nav.cfg.goal_every))
     sections.append(report_lib.goals_section(out, pred, traj["estimate"], o["goal"],
                                              o["local_goal"], nav.cfg.goal_every, cell,
-                                             summary))
+                                             summary, plan_paths=o.get("plan_path")))
   views = (np.concatenate([views0[None], o["rgb"]]) if cfg.video else None)
   report = report_lib.write_report(out, scene, summary, poses, o["area"], frames,
                                    env.config.camera.max_depth, extra_sections=sections,

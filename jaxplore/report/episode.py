@@ -199,7 +199,8 @@ def goal_runs(goal_cells: np.ndarray, goal_every: int) -> list[dict]:
 
 
 def plot_goals(path: str, pred: np.ndarray, trajectory: np.ndarray, goals: list[dict],
-               local_goal_cells: np.ndarray, cell_size: float, title: str = "") -> None:
+               local_goal_cells: np.ndarray, cell_size: float, title: str = "",
+               plan_paths: np.ndarray | None = None) -> None:
   """A planner agent's goals on its predicted map: the path driven (estimated pose, the frame
   the agent's map and goals live in), each global goal (a numbered star coloured by the step
   it was chosen, a thin line from where it was chosen), and the local goals (small dots,
@@ -211,6 +212,9 @@ def plot_goals(path: str, pred: np.ndarray, trajectory: np.ndarray, goals: list[
     goals: `goal_runs`' dicts ('number', 'step', 'cell').
     local_goal_cells: [T, 2] int (row, col) the local goal after each step.
     cell_size: metres per cell (map convention as in `plot_maps`).
+    plan_paths: optional [T, P, 2] int (row, col) the planner's path after each step (-1
+      past its end, `planner.Plan.path`); the path planned when each goal was chosen is
+      drawn (a dotted line in the goal's colour).
   """
   import matplotlib
   matplotlib.use("Agg")
@@ -247,6 +251,15 @@ def plot_goals(path: str, pred: np.ndarray, trajectory: np.ndarray, goals: list[
     p = xy(lg[keep])
     ax.scatter(p[:, 0], p[:, 1], s=18, c=np.flatnonzero(keep) + 1, cmap=cmap, norm=norm,
                edgecolors="white", linewidths=0.4, zorder=3, label="local goals")
+  if goals and plan_paths is not None:
+    paths = np.asarray(plan_paths)
+    for i, g in enumerate(goals):
+      cells = paths[min(g["step"], len(paths) - 1)]
+      cells = cells[np.all(cells >= 0, axis=1)]
+      if len(cells) > 1:
+        q = xy(cells)
+        ax.plot(q[:, 0], q[:, 1], ":", color=cmap(norm(g["step"])), lw=1.6, zorder=3,
+                label="path planned to each goal" if i == 0 else None)
   if goals:
     p, t = xy(gc), np.asarray([g["step"] for g in goals])
     at = tr[np.clip(t, 0, steps), :2]
@@ -271,7 +284,8 @@ def plot_goals(path: str, pred: np.ndarray, trajectory: np.ndarray, goals: list[
 
 def goals_section(out_dir: str, pred: np.ndarray, trajectory: np.ndarray,
                   goal_cells: np.ndarray, local_goal_cells: np.ndarray, goal_every: int,
-                  cell_size: float, summary: dict) -> str:
+                  cell_size: float, summary: dict,
+                  plan_paths: np.ndarray | None = None) -> str:
   """Writes goals.png and goals.json (`goal_runs`, with each goal's map-frame position and
   where it was chosen) into out_dir; returns the report's HTML section.
 
@@ -288,7 +302,8 @@ def goals_section(out_dir: str, pred: np.ndarray, trajectory: np.ndarray,
     json.dump(dict(goal_every=goal_every, goals=goals), f, indent=1)
   agent = html.escape(str(summary.get("agent", "agent")))
   plot_goals(os.path.join(out_dir, "goals.png"), pred, tr, goals, local_goal_cells, cell_size,
-             title=f"{agent}: {len(goals)} global goals (a decision every {goal_every} steps)")
+             title=f"{agent}: {len(goals)} global goals (a decision every {goal_every} steps)",
+             plan_paths=plan_paths)
   rows = "".join(f"<tr><td>{g['number']}</td><td>{g['step']}</td><td>{g['windows']}</td>"
                  f"<td>({g['xy_m'][0]:.2f}, {g['xy_m'][1]:.2f})</td></tr>" for g in goals)
   return (f"<h2>Goals on the predicted map</h2><p>Agent: {agent}. Every {goal_every} steps "
