@@ -366,16 +366,17 @@ def explore(cfg: ExploreConfig) -> dict:
 
 
 def _map_state_bytes(state) -> dict[str, int]:
-  """Bytes of every per-env map the episode carried, from the arrays themselves: the global
-  map, the pose estimator's map (pose_input="projection"), the oracle map (AS, evaluation
-  only) and a navigator's visited / self-seen / collision maps, with their total."""
-  nbytes = lambda x: 0 if x is None else int(np.asarray(x).nbytes)
-  out = dict(global_map=nbytes(state.maps.global_map),
-             pose_map=nbytes(getattr(state.maps, "pose_map", None)),
-             oracle_map=nbytes(state.oracle.global_map) if state.oracle is not None else 0)
-  policy = state.policy
-  out["navigator_maps"] = sum(nbytes(getattr(policy, k, None))
-                              for k in ("visited", "self_seen", "collision"))
+  """Bytes of every per-env map the episode carried, from the arrays themselves (packed maps
+  by their packed words): the global map, the pose estimator's map (pose_input=
+  "projection"), the oracle map (AS, evaluation only) and a navigator's visited / self-seen /
+  collision bit maps, with their total."""
+  nbytes = lambda tree: sum(int(np.asarray(x).nbytes) for x in jax.tree.leaves(tree))
+  out = dict(global_map=nbytes(state.maps.global_map), pose_map=nbytes(state.maps.pose_map),
+             oracle_map=nbytes(state.oracle.global_map) if state.oracle is not None else 0,
+             navigator_maps=0)
+  if isinstance(state.policy, nav_lib.NavigatorState):
+    p = state.policy
+    out["navigator_maps"] = nbytes([p.visited, p.self_seen, p.collision])
   out["total"] = sum(out.values())
   return out
 

@@ -26,17 +26,7 @@ import numpy as np
 
 from jaxplore.bench import common as bench_common
 from jaxplore import checkpoint
-
-
-def last_metrics(workdir: str) -> dict:
-  """The latest value of every key in workdir/metrics.jsonl ({} if there is none)."""
-  out = {}
-  path = os.path.join(workdir, "metrics.jsonl")
-  if os.path.exists(path):
-    with open(path) as f:
-      for line in f:
-        out.update(json.loads(line))
-  return out
+from jaxplore.report import curves
 
 
 def main(argv=None):
@@ -94,7 +84,7 @@ def main(argv=None):
                   command=a.command or shipped["command"], commit=commit, device=device,
                   step=int(step), mapper_parameters=count("params/mapper/"),
                   pose_parameters=count("params/pose/"),
-                  metrics=last_metrics(a.workdir) or shipped.get("metrics", {}),
+                  metrics=curves.latest_values(a.workdir) or shipped.get("metrics", {}),
                   config=side.get("config", {}))
   if shipped.get("commit_note"):
     notes["commit"] = shipped["commit_note"]

@@ -22,21 +22,11 @@ import jax
 import numpy as np
 
 from jaxplore import checkpoint
+from jaxplore.report import curves
 from jaxplore.bench import common as bench_common
 from jaxplore.nav import navigator as nav_lib
 
 POLICIES = ("global/", "local/")
-
-
-def last_metrics(workdir: str) -> dict:
-  """The latest value of every key in workdir/metrics.jsonl ({} if there is none)."""
-  out = {}
-  path = os.path.join(workdir, "metrics.jsonl")
-  if os.path.exists(path):
-    with open(path) as f:
-      for line in f:
-        out.update(json.loads(line))
-  return out
 
 
 def table1_rows(path: str, workdir: str) -> list[dict]:
@@ -81,7 +71,7 @@ def main(argv=None):
                   step=int(step), global_parameters=count("global/"),
                   local_parameters=count("local/"), map_size=side.get("map_size"),
                   mapping_checkpoint=side.get("mapping_checkpoint"),
-                  metrics=last_metrics(a.workdir),
+                  metrics=curves.latest_values(a.workdir),
                   table1=table1_rows(a.table1, a.workdir) if a.table1 else [])
   with open(os.path.join(a.out, "MANIFEST.json"), "w") as f:
     json.dump(manifest, f, indent=1)

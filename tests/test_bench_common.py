@@ -57,3 +57,8 @@ def test_append_csv_takes_the_union_of_row_keys_and_widens_an_old_header(tmp_pat
   assert reader.fieldnames == ["mode", "fps", "stage", "x_ans"]
   assert [r["mode"] for r in rows] == ["env", "eval", "env", "train"]
   assert rows[0]["stage"] == "" and rows[1]["stage"] == "0.5" and rows[3]["x_ans"] == "9.0"
+
+
+def test_comma_list_keeps_order_and_drops_empty_names():
+  assert common.comma_list("env,eval,,train,") == ["env", "eval", "train"]
+  assert common.comma_list("") == []

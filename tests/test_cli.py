@@ -49,7 +49,9 @@ def test_explore_writes_report(tmp_path, capsys):
     assert abs(summary[key] - value) <= tol, (key, summary[key], value)
   assert summary["collisions"] == 1 and summary["captions_spoken"] == 5
   b = summary["map_state_bytes"]    # every per-env map, counted from the arrays
-  assert b["global_map"] == 961 * 961 * 2 and b["navigator_maps"] > 0 and b["oracle_map"] > 0
+  # uint8 maps of 961² cells x 2 channels; 3 bit maps of 961 rows of ceil(961 / 8) bytes.
+  assert b["global_map"] == b["pose_map"] == b["oracle_map"] == 961 * 961 * 2
+  assert b["navigator_maps"] == 3 * 961 * 121
   assert b["total"] == sum(v for k, v in b.items() if k != "total")
   for name in ("report.html", "floorplan.png", "area.png", "frame_000.png", "episode.mp4",
                "captions_map.png"):

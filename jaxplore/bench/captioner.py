@@ -276,7 +276,7 @@ class Options:
   @property
   def mode_list(self) -> list[str]:
     """The modes of `modes`, in the order given."""
-    return [m for m in str(self.modes).split(",") if m]
+    return common.comma_list(self.modes)
 
 
 def main(opts: Options) -> list[dict]:

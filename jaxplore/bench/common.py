@@ -35,6 +35,11 @@ def commit() -> str:
     return "unknown"
 
 
+def comma_list(text: str) -> list[str]:
+  """'env,eval,' -> ['env', 'eval']: the non-empty names of a comma-separated flag, in order."""
+  return [m for m in str(text).split(",") if m]
+
+
 def batch_sizes(text: str, flag: str = "--batch", example: str = "1,64,1024") -> list[int]:
   """'1,64,1024' -> [1, 64, 1024]: a comma-separated list of positive integers.
 

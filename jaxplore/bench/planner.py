@@ -290,12 +290,12 @@ class Options:
   @property
   def method_list(self) -> list[str]:
     """The methods of `methods`, in the order given."""
-    return [m for m in str(self.methods).split(",") if m]
+    return common.comma_list(self.methods)
 
   @property
   def peer_list(self) -> list[str]:
     """The peers of `peers`, in the order given ([] for '')."""
-    return [p for p in str(self.peers or "").split(",") if p]
+    return common.comma_list(self.peers or "")
 
 
 def main(opts: Options) -> list[dict]:

@@ -29,6 +29,17 @@ def read_jsonl(path: str) -> list[dict]:
   return [json.loads(line) for line in lines[:-1] if line.strip()]
 
 
+def latest_values(workdir: str) -> dict:
+  """The latest value of every key in workdir/metrics.jsonl ({} if there is none): what a
+  shipped model's MANIFEST.json records of its run."""
+  path = os.path.join(workdir, "metrics.jsonl")
+  out: dict = {}
+  if os.path.isfile(path):
+    for row in read_jsonl(path):
+      out.update(row)
+  return out
+
+
 def metrics_path(run: str) -> str:
   """The metrics.jsonl of `run`: a training --workdir or the file itself."""
   path = os.path.join(run, "metrics.jsonl") if os.path.isdir(run) else run
