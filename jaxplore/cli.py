@@ -112,7 +112,7 @@ def _evaluate_navigator(a):
   common.finish([row], command, a.csv, print_json=False)
 
 
-EPISODES_FLAGS = ("agent", "family", "split", "first_index", "episodes", "steps", "seed",
+EPISODES_FLAGS = ("agent", "mapper_checkpoint", "family", "split", "first_index", "episodes", "steps", "seed",
                   "noise", "chunk", "camera_size", "captioner_checkpoint", "beam",
                   "caption_batch", "out")
 DEFAULT_EPISODES_CONFIG = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(
@@ -379,7 +379,12 @@ def main(argv=None):
                         "for another); flags and --config.KEY=VALUE override it.")
   ee.add_argument("--config", default=None, metavar="FILE",
                   help="episodes config file (default configs/episodes/default.py)")
-  ee.add_argument("--agent", default=None, help="the agent (eval.episodes.AGENTS: scripted)")
+  ee.add_argument("--agent", default=None,
+                  help="scripted (default), frontier, random, auto (weights/navigator) or a "
+                  "navigator folder")
+  ee.add_argument("--mapper-checkpoint", default=None,
+                  help="the map-based agents' mapper: auto (weights/mapper, default) or none "
+                  "(the depth projection)")
   ee.add_argument("--speaker", dest="speakers", action="append", default=None,
                   metavar="NAME[:ARGS]",
                   help="a speaker spec, repeatable (speaker.parse_speaker: always, depth:1.5, "

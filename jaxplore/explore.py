@@ -66,8 +66,9 @@ DEFAULT_SPEAKERS = {"small": "verified", "large": "verified"}
 # auto without a captioner: no drafts to check, no CLIP; the best threshold policy on small
 # apartments that reads no CLIP (table34.csv: D >= 1.0 m).
 FALLBACK_SPEAKER = "depth:1.0"
-# --agent auto: the shipped navigator (issue 18) when this folder holds a checkpoint.
-NAVIGATOR_WEIGHTS = os.path.join(os.path.dirname(pipelines.DEFAULT_WEIGHTS), "navigator")
+# --agent auto: the shipped navigator (issue 18) when weights/navigator holds a checkpoint.
+NAVIGATOR_WEIGHTS = navigator_eval.NAVIGATOR_WEIGHTS
+agent_choice = navigator_eval.agent_choice
 
 
 @dataclasses.dataclass(frozen=True)
@@ -113,23 +114,6 @@ class ExploreConfig:
     agent_choice(self.agent)
 
 
-def agent_choice(agent: str) -> str:
-  """The `--agent` choice resolved for `eval.navigator.resolve_agent`: "auto" is the folder
-  NAVIGATOR_WEIGHTS when it holds a checkpoint, else "scripted"; a baseline name or a folder
-  with checkpoints/ is itself.
-
-  Raises:
-    ValueError: neither a choice nor a folder with checkpoints/ (names the choices).
-  """
-  if agent == "auto":
-    return NAVIGATOR_WEIGHTS if pipelines.has_checkpoint(NAVIGATOR_WEIGHTS) else "scripted"
-  if agent in navigator_eval.BASELINES or pipelines.has_checkpoint(agent):
-    return agent
-  raise ValueError(f"--agent={agent!r}: choose auto, {', '.join(navigator_eval.BASELINES)} "
-                   "or a navigator folder (a `jaxplore train navigator` workdir, with "
-                   "checkpoints/)")
-
-
 def make_speaker(spec: str, family: str) -> speaker_lib.Speaker:
   """The `--speaker` policy. The activation speaker takes a raw threshold on our encoder's
   scale here: its relative forms (qP, paperA) are quantiles of an episode set's activations,
@@ -163,23 +147,17 @@ def _speaker_record(image_size: int):
 
 
 def _chunk_fn(agent: rollout.Agent, nav, nav_params: dict, chunk: int, record):
-  """(state, map params) -> (state, outputs [chunk, ...]) of one agent: `chunk` rollout
-  steps in one scan (the scripted explorer, nav None), or chunk / goal_every navigator
-  windows in one scan (`nav.navigator.run_window` on a batch of one). Not jitted."""
+  """(state, map params) -> (state, outputs [chunk, ...]) of ONE agent (no batch axis):
+  `chunk` rollout steps in one scan (the scripted explorer, nav None), or
+  `eval.navigator.chunk_fn`'s navigator windows on a batch of one. Not jitted."""
   if nav is None:
     return functools.partial(rollout.rollout, agent, steps=chunk, record=record)
-  windows = chunk // nav.cfg.goal_every
+  run = navigator_eval.chunk_fn(agent, nav, nav_params, chunk, record)
 
-  def run(state, map_params):
-    def window(s, _):
-      s, _, outs = nav_lib.run_window(agent, nav, nav_params, s, map_params, record)
-      return s, outs
-    s, outs = jax.lax.scan(window, jax.tree.map(lambda x: x[None], state), None,
-                           length=windows)
-    # [windows, 1, goal_every, ...] -> [chunk, ...]
-    return (jax.tree.map(lambda x: x[0], s),
-            jax.tree.map(lambda x: x[:, 0].reshape((chunk,) + x.shape[3:]), outs))
-  return run
+  def one(state, map_params):
+    s, outs = run(jax.tree.map(lambda x: x[None], state), map_params)
+    return jax.tree.map(lambda x: x[0], s), jax.tree.map(lambda x: x[0], outs)
+  return one
 
 
 def explore(cfg: ExploreConfig) -> dict:

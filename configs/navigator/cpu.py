@@ -43,6 +43,7 @@ def get_config():
   c.total_frames = 800 * 600
   c.camera_size = 36
   c.mapping_checkpoint = "none"
+  c.map_storage = "uint8"      # what the shipped weights/navigator trained with
   c.checkpoint_every = 10
   c.tensorboard = False
   c.navigator.grid = 16

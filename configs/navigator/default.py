@@ -25,6 +25,11 @@ def get_config() -> ml_collections.ConfigDict:
   c.camera_size = 0            # 0: the env's 128 x 128 camera (the paper); else a square side
   # The frozen mapping pipeline (`mapping.pipelines`): auto = weights/mapper.
   c.mapping_checkpoint = "auto"
+  # The global map's storage while training (`registration.GlobalMapConfig.storage`):
+  # 4-bit obstacle + 4-bit explored levels in one byte a cell, 0.92 MB an env at M = 961
+  # instead of uint8's 1.85 MB (jaxplore issue 16: <= 2 MB of maps an env). The policies
+  # read it through `registration.decode_map`; evaluation keeps its own storage.
+  c.map_storage = "obst4_expl4"
   c.max_seconds = 0.0
   c.log_every = 1
   c.eval_every = 1_000_000     # validation is `jaxplore evaluate navigator`

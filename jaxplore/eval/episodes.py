@@ -5,7 +5,8 @@
     jaxplore evaluate episodes --speaker depth:1.5 --speaker novelty --episodes 2 --steps 200
 
 Pipeline (one call; DESIGN.md "evaluation loop"):
-  1. Rollout. The agent (`make_agent`: the scripted explorer now) explores apartments
+  1. Rollout. The agent (`make_agent`: the scripted explorer, the frontier / random-goal
+     baselines or a learned navigator, which map as they go) explores apartments
      first_index .. first_index + N - 1 of family/split, one robot per apartment, the N
      episodes batched through `nav.rollout` (one vmap, `chunk` steps per compiled scan).
      Each step records what every speaker and the captioner need: the view at the CLIP's
@@ -64,6 +65,8 @@ from jaxplore import parallel
 from jaxplore import speaker as speaker_lib
 from jaxplore.caption import live
 from jaxplore.eval import episode as episode_lib
+from jaxplore.eval import navigator as navigator_eval
+from jaxplore.mapping import pipelines, registration
 from jaxplore.nav import rollout, scripted
 from jaxplore.scenes import catalog, generate, types
 from jaxplore.sim.camera import CameraConfig
@@ -77,27 +80,63 @@ BETTER_SPEAKER = "verified"
 
 
 # ----------------------------------------------------------------------------------- agents
-def _scripted_agent(env, **unused) -> rollout.Agent:
-  """The scripted depth explorer (`nav.scripted`), no map: the speakers and the metrics read
-  only the views and the ground truth, so nothing here needs the agent's map."""
-  del unused
-  return rollout.Agent(env=env, policy=scripted.make_policy(env.config.camera),
-                       policy_init=scripted.init)
+@dataclasses.dataclass(frozen=True)
+class EpisodeAgent:
+  """An agent of the job, ready to roll out (`make_agent`).
+
+  Attributes:
+    agent: the static one-robot agent (`nav.rollout.Agent`).
+    nav, nav_params: the navigator and its policies' parameters (None, {} for the scripted
+      explorer: it steps by `rollout.rollout`; a navigator steps by whole goal windows).
+    map_params: the mapping pipeline's parameters (None without a map).
+    name: what the rows call it (the resolved folder for a navigator).
+  """
+  agent: rollout.Agent
+  nav: Any = None
+  nav_params: dict = dataclasses.field(default_factory=dict)
+  map_params: Any = None
+  name: str = "scripted"
 
 
-# name -> factory(env, **kwargs) -> rollout.Agent. A learned navigator adds its entry here.
-AGENTS: dict[str, Callable[..., rollout.Agent]] = {"scripted": _scripted_agent}
+def _scripted_agent(env) -> EpisodeAgent:
+  """The scripted depth explorer (`nav.scripted`) with no map: the speakers and the metrics
+  read only the views and the ground truth, so the table's scripted rows need no map (and
+  stay those of the committed table34.csv)."""
+  return EpisodeAgent(rollout.Agent(env=env, policy=scripted.make_policy(env.config.camera),
+                                    policy_init=scripted.init))
 
 
-def make_agent(name: str, env, **kwargs) -> rollout.Agent:
-  """The agent called `name` on `env` (a one-robot env): `AGENTS[name](env, **kwargs)`.
+def agent_names() -> str:
+  """The `--agent` choices, for messages."""
+  return f"auto, {', '.join(navigator_eval.BASELINES)} or a navigator folder"
+
+
+def make_agent(name: str, env, family: str = "small",
+               mapper_checkpoint: str = "auto") -> EpisodeAgent:
+  """The agent called `name` on `env` (a one-robot env).
+
+  Args:
+    name: 'scripted' (no map); 'frontier' or 'random' (goals + the planner, greedy path
+      following); 'auto' (weights/navigator, the shipped learned navigator, else scripted)
+      or a `jaxplore train navigator` folder. The map-based agents map with
+      `mapper_checkpoint` ('auto' = weights/mapper, 'none' = the depth projection) at the
+      family's map size, as `jaxplore explore` and `evaluate navigator` do.
 
   Raises:
-    ValueError: unknown name (the message lists the known ones).
+    ValueError: unknown name (the message lists the choices).
   """
-  if name not in AGENTS:
-    raise ValueError(f"--agent={name!r}: expected one of {sorted(AGENTS)}")
-  return AGENTS[name](env, **kwargs)
+  try:
+    choice = navigator_eval.agent_choice(name)
+  except ValueError:
+    raise ValueError(f"--agent={name!r}: choose {agent_names()}") from None
+  if choice == "scripted":
+    return _scripted_agent(env)
+  gm = registration.global_map_config(family, storage="uint8")
+  pipeline = pipelines.select_mapping(mapper_checkpoint, env.config.camera, global_map=gm)
+  nav, nav_params, _ = navigator_eval.resolve_agent(choice, env, pipeline, family)
+  return EpisodeAgent(navigator_eval.navigator_agent(env, pipeline, nav, nav_params,
+                                                     oracle=False),
+                      nav, nav_params, pipeline.params, choice)
 
 
 def table_speakers(family: str) -> list[str]:
@@ -113,7 +152,9 @@ class EpisodesEvalConfig:
   """What `jaxplore evaluate episodes` runs (module docstring); configs/episodes/default.py.
 
   Attributes:
-    agent: `AGENTS` name.
+    agent: scripted | frontier | random | auto | a navigator folder (`make_agent`).
+    mapper_checkpoint: the map-based agents' mapper ('auto' = weights/mapper, 'none' = the
+      depth projection); the scripted explorer maps nothing.
     speakers: speaker spec strings (`speaker.parse_speaker`); () = `table_speakers(family)`.
     family, split: the apartments; first_index: the first apartment's index.
     episodes: N apartments, one episode each; steps: T actions per episode.
@@ -126,6 +167,7 @@ class EpisodesEvalConfig:
     out: output folder; '' = runs/episodes-<family>-<split>-<time>.
   """
   agent: str = "scripted"
+  mapper_checkpoint: str = "auto"
   speakers: tuple[str, ...] = ()
   family: Literal["small", "large"] = "small"
   split: Literal["train", "val", "test"] = "val"
@@ -146,8 +188,10 @@ class EpisodesEvalConfig:
       raise ValueError(f"speakers: expected a list of spec strings, got the string "
                        f"{self.speakers!r}")
     object.__setattr__(self, "speakers", tuple(self.speakers))
-    if self.agent not in AGENTS:
-      raise ValueError(f"--agent={self.agent!r}: expected one of {sorted(AGENTS)}")
+    try:
+      navigator_eval.agent_choice(self.agent)
+    except ValueError:
+      raise ValueError(f"--agent={self.agent!r}: choose {agent_names()}") from None
     if self.family not in types.CAPACITY:
       raise ValueError(f"--family={self.family!r}: choose small or large")
     if self.split not in ("train", "val", "test"):
@@ -198,13 +242,14 @@ def record_views(image_size: int) -> rollout.Record:
   return record
 
 
-def run_rollouts(agent: rollout.Agent, scenes, keys: jax.Array, steps: int, chunk: int,
-                 image_size: int, params: Any = None, progress: bool = True,
+def run_rollouts(agent: rollout.Agent | EpisodeAgent, scenes, keys: jax.Array, steps: int,
+                 chunk: int, image_size: int, params: Any = None, progress: bool = True,
                  mesh=None) -> dict:
   """Rolls out B episodes; returns their recorded steps on the host.
 
   Args:
-    agent: the static agent (`make_agent`).
+    agent: the static agent, or a `make_agent` result (its navigator steps by whole goal
+      windows, `eval.navigator.chunk_fn`; its map params replace `params`).
     scenes: B apartments stacked [B, ...] (jnp arrays).
     keys: [B] PRNG keys; split(key) gives each episode's (env reset key, agent stream).
     steps, chunk: T and the steps per compiled scan (the last chunk's extra steps dropped).
@@ -217,6 +262,9 @@ def run_rollouts(agent: rollout.Agent, scenes, keys: jax.Array, steps: int, chun
     {record_views' keys: numpy [B, T, ...], 'compile_s': the rollout chunk's compilation,
      'rollout_s': the chunks' wall time after it (blocked on their outputs)}.
   """
+  nav, nav_params = None, {}
+  if isinstance(agent, EpisodeAgent):
+    nav, nav_params, params, agent = agent.nav, agent.nav_params, agent.map_params, agent.agent
   t0 = time.perf_counter()
   k_reset, k_run = jax.vmap(jax.random.split, out_axes=1)(keys)
   if mesh is not None:   # the rollout's state follows its inputs' batch sharding
@@ -225,9 +273,8 @@ def run_rollouts(agent: rollout.Agent, scenes, keys: jax.Array, steps: int, chun
     params = None if params is None else parallel.replicate(params, mesh)
   state = jax.jit(rollout.batched(functools.partial(rollout.reset, agent), shared=(3,)))(
       k_reset, k_run, scenes, params)
-  run = jax.jit(rollout.batched(functools.partial(rollout.rollout, agent, steps=chunk,
-                                                  record=record_views(image_size)),
-                                shared=(1,)), donate_argnums=0)
+  run = jax.jit(navigator_eval.chunk_fn(agent, nav, nav_params, chunk,
+                                        record_views(image_size)), donate_argnums=0)
   run = run.lower(state, params).compile()
   jax.block_until_ready(state)
   compile_s = time.perf_counter() - t0
@@ -423,7 +470,7 @@ def evaluate_episodes(cfg: EpisodesEvalConfig, progress: bool = True,
   camera = (CameraConfig() if cfg.camera_size == 0
             else CameraConfig(width=cfg.camera_size, rows=cfg.camera_size))
   env = LocoBotEnv(EnvConfig(camera=camera, noise=NoiseConfig(scale=cfg.noise)))
-  agent = make_agent(cfg.agent, env)
+  agent = make_agent(cfg.agent, env, cfg.family, cfg.mapper_checkpoint)
   indices = list(range(cfg.first_index, cfg.first_index + cfg.episodes))
   scenes_np = generate.generate_batch(cfg.family, cfg.split, indices)
   scenes = jax.tree.map(jnp.asarray, scenes_np)
@@ -503,7 +550,7 @@ def evaluate_episodes(cfg: EpisodesEvalConfig, progress: bool = True,
     share = min(area_seen / land["area_m2"], 1.0) if land["area_m2"] > 0 else 0.0
     ep_views = view_of[i][union[i]]
     first = int(ep_views[0]) if len(ep_views) else 0
-    doc = dict(episode=i, scene=f"{cfg.family}/{cfg.split}/{indices[i]}", agent=cfg.agent,
+    doc = dict(episode=i, scene=f"{cfg.family}/{cfg.split}/{indices[i]}", agent=agent.name,
                steps=steps, area_seen_m2=round(area_seen, 3),
                apartment_area_m2=round(land["area_m2"], 3), area_seen_fraction=share,
                objects=land["objects"], rooms=land["rooms"],
@@ -539,7 +586,7 @@ def evaluate_episodes(cfg: EpisodesEvalConfig, progress: bool = True,
     d = episode_lib.dataset_metrics(per_speaker[spec])
     caps = float(np.mean([m["captions"] for m in per_speaker[spec]]))
     rows.append(dict(
-        family=cfg.family, split=cfg.split, agent=cfg.agent, episodes=b, steps=steps,
+        family=cfg.family, split=cfg.split, agent=agent.name, episodes=b, steps=steps,
         speaker=spec, resolved=sp.spec, **{k: d[k] for k in episode_lib.METRIC_KEYS},
         captions_per_episode=round(caps, 2), beam=cfg.beam, captioner=_short(captioner.workdir),
         calibration=_note(sp, calibration, kind, per_speaker[spec]),

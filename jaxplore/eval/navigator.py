@@ -44,6 +44,25 @@ from jaxplore.scenes import generate
 from jaxplore.sim.env import EnvConfig, LocoBotEnv, NoiseConfig
 
 BASELINES = ("frontier", "random", "scripted")
+# --agent auto: the shipped navigator (issue 18) when this folder holds a checkpoint.
+NAVIGATOR_WEIGHTS = os.path.join(os.path.dirname(pipelines.DEFAULT_WEIGHTS), "navigator")
+
+
+def agent_choice(agent: str) -> str:
+  """An `--agent` choice resolved for `resolve_agent`: "auto" is the folder
+  NAVIGATOR_WEIGHTS when it holds a checkpoint, else "scripted"; a baseline name or a folder
+  with checkpoints/ is itself.
+
+  Raises:
+    ValueError: neither a choice nor a folder with checkpoints/ (names the choices).
+  """
+  if agent == "auto":
+    return NAVIGATOR_WEIGHTS if pipelines.has_checkpoint(NAVIGATOR_WEIGHTS) else "scripted"
+  if agent in BASELINES or pipelines.has_checkpoint(agent):
+    return agent
+  raise ValueError(f"--agent={agent!r}: choose auto, {', '.join(BASELINES)} "
+                   "or a navigator folder (a `jaxplore train navigator` workdir, with "
+                   "checkpoints/)")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -129,6 +148,33 @@ def window_fn(agent, nav, params, window: int):
     return state, outs
 
   return chunk
+
+
+def chunk_fn(agent: rollout.Agent, nav, nav_params: dict, chunk: int, record):
+  """(state [B], map params) -> (state, outputs [B, chunk, ...]): `chunk` rollout steps in
+  one scan (the scripted explorer, nav None) or chunk / goal_every navigator windows in one
+  scan (`nav.navigator.run_window`). Not jitted.
+
+  Raises:
+    ValueError: chunk is not a multiple of the navigator's goal_every.
+  """
+  if nav is None:
+    return rollout.batched(functools.partial(rollout.rollout, agent, steps=chunk,
+                                             record=record), shared=(1,))
+  if chunk % nav.cfg.goal_every:
+    raise ValueError(f"chunk={chunk} must be a multiple of the navigator's goal_every="
+                     f"{nav.cfg.goal_every} (a compiled chunk runs whole windows)")
+  windows = chunk // nav.cfg.goal_every
+
+  def run(state, map_params):
+    def window(s, _):
+      s, _, outs = nav_lib.run_window(agent, nav, nav_params, s, map_params, record)
+      return s, outs
+    state, outs = jax.lax.scan(window, state, None, length=windows)
+    # [windows, B, goal_every, ...] -> [B, chunk, ...]
+    return state, jax.tree.map(
+        lambda x: jnp.moveaxis(x, 0, 1).reshape((x.shape[1], chunk) + x.shape[3:]), outs)
+  return run
 
 
 def make_chunk(agent, nav, params, window: int):

@@ -58,6 +58,8 @@ import jax.numpy as jnp
 import numpy as np
 from flax import nnx, struct
 
+from jaxplore.mapping import registration
+
 # Logit order of the local policy: the env's action codes (jaxplore.sim.env FORWARD = 0,
 # TURN_LEFT = 1, TURN_RIGHT = 2).
 LOCAL_ACTIONS = ("forward", "turn_left", "turn_right")
@@ -120,7 +122,8 @@ def global_policy_input(global_map: jax.Array, visited: jax.Array, pose_cell: ja
 
   Args:
     global_map: [M, M, 2] stored global map (channel 0 obstacle, 1 explored), uint8
-      (p * 255) or float probabilities (`mapping.registration` conventions).
+      (p * 255) or float probabilities, or a `registration.PackedMap` (decoded here; a
+      4-bit level l reads as round(l / 15 * 255)) (`mapping.registration` conventions).
     visited: [M, M] bool, cells the agent's (estimated) position has occupied.
     pose_cell: [2] int32 (row, col) of the agent in the global map
       (`mapping.registration.agent_cell`); clipped into the map.
@@ -133,6 +136,8 @@ def global_policy_input(global_map: jax.Array, visited: jax.Array, pose_cell: ja
     pose_row - G // 2 ... pose_row - G // 2 + G - 1, likewise columns; zero outside the map).
     uint8 keeps the PPO buffer at G² * 8 bytes per decision (0.46 MB at G = 240).
   """
+  if isinstance(global_map, registration.PackedMap):
+    global_map = registration.decode_map(global_map)
   m = global_map.shape[0]
   if global_map.ndim != 3 or global_map.shape[1] != m or global_map.shape[2] != 2:
     raise ValueError(f"global_policy_input: global_map must be [M, M, 2]; got "

@@ -128,7 +128,8 @@ def build(config: ml_collections.ConfigDict) -> tuple[Parts, dict]:
   camera = CameraConfig() if not c.camera_size else CameraConfig(width=c.camera_size,
                                                                   rows=c.camera_size)
   env = LocoBotEnv(EnvConfig(camera=camera, noise=NoiseConfig(scale=c.noise_scale)))
-  gm = registration.global_map_config(c.family, storage="uint8")
+  # Runs from before the setting stored uint8 maps.
+  gm = registration.global_map_config(c.family, storage=c.get("map_storage", "uint8"))
   pipeline = pipelines.select_mapping(c.mapping_checkpoint, env.config.camera,
                                       global_map=gm)
   reward = rewards_lib.make_reward(c.reward.name, c.reward.get("config") or None)

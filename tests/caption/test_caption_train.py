@@ -60,7 +60,10 @@ def _xe(steps, lr_scale=4.0, seed=0):
 
 
 def test_xe_lowers_loss():
-  _, _, _, losses = _xe(15)
+  # lr_scale 2: at 4 the Noam peak (step 10) makes this 2-sentence batch's loss oscillate
+  # back up by step 15 with some optax / XLA versions (3.23 -> 0.56 -> 3.07 with optax
+  # 0.2.9, jax 0.10.2), which says nothing about the step's correctness.
+  _, _, _, losses = _xe(15, lr_scale=2.0)
   assert np.isfinite(losses).all()
   assert losses[-1] < 0.6 * losses[0], losses
   assert train.xe_train_step._cache_size() == 1
