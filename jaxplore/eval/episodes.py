@@ -89,7 +89,8 @@ class EpisodeAgent:
     nav, nav_params: the navigator and its policies' parameters (None, {} for the scripted
       explorer: it steps by `rollout.rollout`; a navigator steps by whole goal windows).
     map_params: the mapping pipeline's parameters (None without a map).
-    name: what the rows call it (the resolved folder for a navigator).
+    name: what the rows call it (for a navigator its folder, relative to the working
+      directory when below it).
   """
   agent: rollout.Agent
   nav: Any = None
@@ -136,7 +137,8 @@ def make_agent(name: str, env, family: str = "small",
   nav, nav_params, _ = navigator_eval.resolve_agent(choice, env, pipeline, family)
   return EpisodeAgent(navigator_eval.navigator_agent(env, pipeline, nav, nav_params,
                                                      oracle=False),
-                      nav, nav_params, pipeline.params, choice)
+                      nav, nav_params, pipeline.params,
+                      choice if choice in navigator_eval.BASELINES else _short(choice))
 
 
 def table_speakers(family: str) -> list[str]:

@@ -23,7 +23,7 @@ def test_the_job_runs_the_shipped_navigator_and_names_it(tmp_path):
           "--out", str(out), "--csv", str(tmp_path / "rows.csv")]
   assert cli.main(argv) == 0
   doc = json.loads((out / "episode_000.json").read_text())
-  assert doc["agent"] == navigator_eval.NAVIGATOR_WEIGHTS
+  assert doc["agent"] == ev._short(navigator_eval.NAVIGATOR_WEIGHTS) == "weights/navigator"
   assert [c["step"] for c in doc["speakers"]["always"]["captions"]] == list(range(1, 26))
   inputs = np.load(out / "inputs_000.npz")
   pose = inputs["pose"]
