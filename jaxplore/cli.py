@@ -112,8 +112,8 @@ def _evaluate_navigator(a):
   common.finish([row], command, a.csv, print_json=False)
 
 
-EPISODES_FLAGS = ("agent", "mapper_checkpoint", "family", "split", "first_index", "episodes", "steps", "seed",
-                  "noise", "chunk", "camera_size", "captioner_checkpoint", "beam",
+EPISODES_FLAGS = ("agent", "mapper_checkpoint", "family", "split", "first_index", "episodes",
+                  "steps", "seed", "noise", "chunk", "camera_size", "captioner_checkpoint", "beam",
                   "caption_batch", "out")
 DEFAULT_EPISODES_CONFIG = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(
     __file__))), "configs", "episodes", "default.py")

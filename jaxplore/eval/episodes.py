@@ -54,7 +54,7 @@ import functools
 import json
 import os
 import time
-from typing import Any, Callable, Literal, Sequence
+from typing import Any, Literal, Sequence
 
 import jax
 import jax.numpy as jnp

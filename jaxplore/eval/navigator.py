@@ -137,17 +137,11 @@ def record_step(prev: rollout.AgentState, new: rollout.AgentState) -> dict:
 
 
 def window_fn(agent, nav, params, window: int):
-  """(state [B], map params) -> (state, outputs [B, window, ...]): one navigator window
-  (decide, then `window` steps) or `window` scripted steps (nav None). Not jitted."""
-  if nav is None:
-    return rollout.batched(functools.partial(rollout.rollout, agent, steps=window,
-                                             record=record_step), shared=(1,))
-
-  def chunk(state, map_params):
-    state, _, outs = nav_lib.run_window(agent, nav, params, state, map_params, record_step)
-    return state, outs
-
-  return chunk
+  """(state [B], map params) -> (state, outputs [B, window, ...]) of `record_step`: one
+  navigator window (decide, then goal_every steps; `window` is ignored) or `window`
+  scripted steps (nav None): `chunk_fn` of one window. Not jitted."""
+  return chunk_fn(agent, nav, params, window if nav is None else nav.cfg.goal_every,
+                  record_step)
 
 
 def chunk_fn(agent: rollout.Agent, nav, nav_params: dict, chunk: int, record):
