@@ -162,7 +162,7 @@ def _picture(path: str, rows: list[dict], crop: int | None):
     ax.set_yticks([])
   fig.suptitle("final global map, episode 0: green free, blue occupied inside; red free, "
                "purple occupied OUTSIDE the footprint (black line)", fontsize=8)
-  fig.tight_layout()
+  fig.tight_layout(rect=(0, 0, 1, 0.95))   # room for the suptitle above the panel titles
   os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
   fig.savefig(path, dpi=110)
   plt.close(fig)

@@ -4,6 +4,7 @@
 # (scripts/ship_mapper.py) and, with the time left (until EVAL_UNTIL seconds into the call),
 # measure the outside-footprint area on explore's default episode (scripts/eval_outside.py).
 #   OUT=$OUT JAXPLORE_COMMIT=<commit> bash scripts/gpu_mapper.sh
+# TensorBoard events are off: the device machine has no tensorboardX (2026-12-22).
 # Results in $OUT: mapper.tar.aa, ... (cat | tar -x -C weights/: the shipped folder 'mapper'),
 # metrics.jsonl, outside.json, logs.tar.
 # CPU smoke run: OUT=/tmp/om MAPPER_SECONDS=30 EXTRA="--config.data.num_envs=2
@@ -20,7 +21,7 @@ EVAL_UNTIL=${EVAL_UNTIL:-560}
 EXTRA=${EXTRA:-}
 nvidia-smi --query-gpu=name,memory.total --format=csv > "$OUT/device.txt" 2>&1 || true
 W=/tmp/mapper-antic
-TRAIN="jaxplore train mapper --config configs/mapper/anticipation.py --workdir $W --config.max_seconds=$MAPPER_SECONDS $EXTRA"
+TRAIN="jaxplore train mapper --config configs/mapper/anticipation.py --workdir $W --config.max_seconds=$MAPPER_SECONDS --config.tensorboard=False $EXTRA"
 $TRAIN > "$OUT/train.log" 2>&1
 echo "train exit $?" >> "$OUT/train.log"
 cp "$W/metrics.jsonl" "$OUT/metrics.jsonl"

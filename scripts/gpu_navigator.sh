@@ -4,14 +4,15 @@
 #            where installed) on all host cores            -> $OUT/planner.csv
 #   bench    `jaxplore bench navigator` (env, eval, train modes at BENCH_BATCH) with the
 #            shipped mapper                                 -> $OUT/navigator.csv
-#   train    the Table 1 rewards (REWARDS) trained at once, one process each sharing the GPU
-#            (XLA_PYTHON_CLIENT_MEM_FRACTION each), each under a wall-clock budget of
-#            TRAIN_SECONDS (compile included), then their workdirs packed
+#   train    the Table 1 rewards (REWARDS) trained one after another on the whole GPU, each
+#            under a wall-clock budget of TRAIN_SECONDS (compile included; a rerun
+#            resumes each from its last iteration), then their workdirs packed
 #                                                           -> $OUT/navigators.tar.aa, ...
 #            (cat them | tar -x: runs/nav-<reward>/)
 #   eval     Table 1: the trained navigators (runs/nav-*, or carried runs/navigators.tar.*)
 #            and the baselines (AGENTS) on small/val and large/test, EVAL_EPISODES x
-#            EVAL_STEPS, one process each                   -> $OUT/table1.csv, eval.tar
+#            EVAL_STEPS, EVAL_PARALLEL processes at a time
+#                                                           -> $OUT/table1.csv, eval.tar
 #   Logs: $OUT/logs.tar. Run from the checkout's root on the device machine:
 #     OUT=$OUT JAXPLORE_COMMIT=<commit> bash scripts/gpu_navigator.sh
 #   A CPU smoke run (minutes):
@@ -25,6 +26,7 @@ STAGES=${STAGES:-"planner bench train"}
 EVAL_EPISODES=${EVAL_EPISODES:-8}
 EVAL_STEPS=${EVAL_STEPS:-1000}
 AGENTS=${AGENTS:-"frontier random scripted"}
+EVAL_PARALLEL=${EVAL_PARALLEL:-4}
 BENCH_BATCH=${BENCH_BATCH:-512}
 BENCH_STEPS=${BENCH_STEPS:-100}
 PLANNER_BATCH=${PLANNER_BATCH:-1,64,1024}
@@ -48,40 +50,39 @@ for stage in $STAGES; do
         --modes env,mapping,eval,train --calls 2 --csv "$OUT/navigator.csv" \
         > "$OUT/bench.log" 2>&1 ;;
     train)
-      n=$(echo $REWARDS | wc -w)
-      frac=$(python3 -c "print(round(0.9 / $n, 3))")
-      pids=()
+      # One reward at a time on the whole GPU: with five processes sharing it (0.18 of its
+      # memory each, 2026-12-22) each first iteration (compile + 64,000 frames) took 376 s,
+      # so none got past it within the budget; how much of that was contention is not known. Each run checkpoints every iteration, so a
+      # later call resumes it (runs/ is kept on a warm machine).
       for r in $REWARDS; do
-        XLA_PYTHON_CLIENT_MEM_FRACTION=$frac jaxplore train navigator \
+        jaxplore train navigator \
           --config "configs/navigator/$r.py" --workdir "runs/nav-$r" \
           --config.num_envs="$TRAIN_ENVS" --config.episode_length="$TRAIN_STEPS" \
           --config.max_seconds="$TRAIN_SECONDS" --config.navigator.grid="$GRID" \
           --config.checkpoint_every=1 --config.max_to_keep=1 --config.tensorboard=false \
-          > "$OUT/train-$r.log" 2>&1 &
-        pids+=($!)
+          > "$OUT/train-$r.log" 2>&1
       done
-      for p in "${pids[@]}"; do wait "$p"; done
       # At most 8 files of <= 16 MB come back: one tar, split.
       tar -cf - runs/nav-* | split -b 15M - "$OUT/navigators.tar." ;;
     eval)
       # Table 1: every trained navigator (runs/nav-*) and the baselines, small/val and
-      # large/test, one process each (they share the GPU), rows to $OUT/table1.csv.
+      # large/test, EVAL_PARALLEL processes sharing the GPU, rows to $OUT/table1.csv.
       [ -f runs/navigators.tar.aa ] && cat runs/navigators.tar.* | tar -x
       agents="$(ls -d runs/nav-* 2>/dev/null) $AGENTS"
-      n=$(( $(echo $agents | wc -w) * 2 ))
-      frac=$(python3 -c "print(round(0.9 / $n, 3))")
-      pids=()
+      # EVAL_PARALLEL processes at a time: sixteen at once (0.056 of the GPU's memory each)
+      # ran out of memory on 2026-12-22.
+      frac=$(python3 -c "print(round(0.9 / $EVAL_PARALLEL, 3))")
       for a in $agents; do
         for fs in small:val large:test; do
           name=$(basename "$a")-${fs%%:*}
+          while [ "$(jobs -rp | wc -l)" -ge "$EVAL_PARALLEL" ]; do wait -n; done
           XLA_PYTHON_CLIENT_MEM_FRACTION=$frac jaxplore evaluate navigator --checkpoint "$a" \
             --family "${fs%%:*}" --split "${fs##*:}" --episodes "$EVAL_EPISODES" \
             --steps "$EVAL_STEPS" --out "runs/eval/$name" --csv "runs/eval/$name.csv" \
             > "$OUT/eval-$name.log" 2>&1 &
-          pids+=($!)
         done
       done
-      for p in "${pids[@]}"; do wait "$p"; done
+      wait
       python3 - "$OUT/table1.csv" runs/eval/*.csv <<'PY'
 import csv, sys
 rows = [r for path in sys.argv[2:] for r in csv.DictReader(open(path))]

@@ -17,15 +17,15 @@ explored" beyond the apartment's walls) and its mask, the loss is masked to that
 (`mapper.mapper_loss`), and the mapper reports "unknown" outside it (`MapperConfig.
 mask_output`, the default). The same budget as the shipped run: a wall-clock budget
 (max_seconds) ends the run, compile included.
-Expected time: under 8 minutes of wall clock on one H100: 390 s of training (compile of the
-rollout and the update included) plus startup, the final validation and the checkpoint.
-Expected steps: about 5,000 Adam steps of 64 (the half-width run did 13.4 steps/s of 64 on
-an H200 over 300 s, compile included; the H100 rate is not measured).
-Expected result: not measured at this budget. The criteria (issue 16): < 2 m² predicted
-free outside the apartment's footprint on explore's default episode (small/val/0, 300
-steps), < 5 % of the predicted free area outside on the test episodes of both families,
-IoU and Acc above the projection's at the same pose. The shipped whole-window weights
-(weights/mapper/, half.py's run) at the true pose there: 40.8 m² (38 %) free outside with
+Measured (one NVIDIA H100 80GB HBM3, commit ca1ca8f, 2026-12-22, `MAPPER_SECONDS=380 bash
+scripts/gpu_mapper.sh`): 13,168 Adam steps of 64 in 381 s (first call 63 s, then 48 steps/s);
+local validation IoU 0.619 (projection 0.234). Shipped as weights/mapper/. Against the
+criteria (issue 16; rows in benchmarks/README.md, "The map outside the apartment"): 0.0 m²
+predicted free outside the footprint on explore's default episode (small/val/0, 300 steps)
+at the true and the scan-matched pose; 2.3 % / 3.1 % (small/test, 8 x 500) and 1.0 % / 2.3 %
+(large/test, 4 x 500) of the predicted free area outside, true / scan-matched pose; IoU and
+Acc above the projection's at the same pose in every row. Before it, the shipped
+whole-window weights (half.py's run) at the true pose there: 40.8 m² (38 %) free outside with
 the fusion and the unmasked output of before issue 16 (the issue's 41 m²), 28.7 m² with
 the fusion that lowers contradicted beliefs, 29.0 m² (30 %) with the output masked to the
 anticipation region too (IoU 0.609; the projection's: 0.482).

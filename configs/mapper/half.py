@@ -1,4 +1,4 @@
-"""The shipped mapper (weights/mapper/): configs/mapper/default.py at half width, one GPU.
+"""The half-width mapper: configs/mapper/default.py at half width, one GPU.
 
     jaxplore train mapper --config configs/mapper/half.py --workdir runs/mapper-half
     python scripts/ship_mapper.py --workdir runs/mapper-half --out weights/mapper \
@@ -13,7 +13,9 @@ volume at its fixed default temperature: learned on mapper-to-mapper local maps,
 temperature rises and the deployed matcher (projection against the global map) drifts
 further (benchmarks/README.md).
 Expected time: the 390 s wall-clock budget (max_seconds) ends the run, compile included.
-Expected result: weights/mapper/MANIFEST.json (the run that made the shipped weights).
+Expected result: the shipped weights/mapper/ come from configs/mapper/anticipation.py, which
+is this config run on the Occupancy-Anticipation target (since issue 16 the target is the
+code's, so this config trains on it too); its MANIFEST.json holds that run's metrics.
 """
 from jaxplore.train.config import load_base
 
