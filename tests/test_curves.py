@@ -40,7 +40,7 @@ def test_two_runs_one_png_with_a_line_each(tmp_path, capsys):
   assert cli.main(["plot", "curves", a, b, "--out", out]) == 0
   assert capsys.readouterr().out.strip() == out
   img = np.asarray(Image.open(out).convert("RGB"))
-  assert img.shape == (320, 720, 3)   # 2 panels side by side at 100 dpi
+  assert img.shape == (335, 720, 3)   # 2 panels side by side at 100 dpi, title and legend rows
   # Both runs are drawn, each in its own colour (matplotlib's C0 and C1).
   assert _has_color(img, "#1f77b4") and _has_color(img, "#ff7f0e")
   out_keys = str(tmp_path / "k.png")

@@ -100,7 +100,7 @@ def plot_curves(runs: Mapping[str, list[dict]], out: str, keys: Sequence[str] | 
     raise ValueError("the runs have no metrics logged yet (metrics.jsonl has no rows)")
   cols = min(len(keys), 4)
   rows_n = math.ceil(len(keys) / cols)
-  fig, axes = plt.subplots(rows_n, cols, figsize=(3.6 * cols, 2.7 * rows_n + 0.5),
+  fig, axes = plt.subplots(rows_n, cols, figsize=(3.6 * cols, 2.7 * rows_n + 0.65),
                            squeeze=False)
   # One colour per run in every panel, and one step axis for all panels, so that a point
   # logged once (e.g. a final validation) sits where it belongs in the run.
@@ -123,10 +123,13 @@ def plot_curves(runs: Mapping[str, list[dict]], out: str, keys: Sequence[str] | 
   for ax in list(axes.flat)[len(keys):]:
     ax.axis("off")
   handles = [plt.Line2D([], [], color=c, marker="o", ms=3, lw=1.2) for c in color.values()]
-  fig.legend(handles, list(color), loc="upper right", fontsize=8, ncol=min(len(runs), 4),
-             frameon=False)
-  fig.suptitle(title or "", fontsize=10, x=0.01, ha="left")
-  fig.tight_layout(rect=(0, 0, 1, 1 - 0.45 / fig.get_figheight()))
+  # The title on the top line and the legend on its own line under it: side by side, a long
+  # title ran into the legend.
+  h = fig.get_figheight()
+  fig.suptitle(title or "", fontsize=10, x=0.01, y=1 - 0.05 / h, ha="left", va="top")
+  fig.legend(handles, list(color), loc="upper right", bbox_to_anchor=(1, 1 - 0.3 / h),
+             fontsize=8, ncol=min(len(runs), 4), frameon=False)
+  fig.tight_layout(rect=(0, 0, 1, 1 - 0.6 / h))
   os.makedirs(os.path.dirname(os.path.abspath(out)), exist_ok=True)
   fig.savefig(out, dpi=100)
   plt.close(fig)
