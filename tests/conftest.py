@@ -4,3 +4,25 @@ import sys
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "sim"))
+
+# The files that take longest (each 1-7 minutes on 2 cores, most of it XLA compiling), run
+# first: `--dist loadfile` hands files to the two workers in collection order, so a long
+# file collected last would leave one worker running it alone at the end.
+LONG_FILES = (
+    "train/test_train_mapper.py", "train/test_train_navigator.py",
+    "parallel/test_sharded_steps.py", "train/test_train_caption.py", "test_cli.py",
+    "test_explore_mapping.py", "nav/test_rollout.py", "sim/test_env.py",
+    "train/test_navigator_learns.py", "eval/test_episodes_navigator.py",
+    "mapping/test_pose_input.py", "mapping/test_train.py", "mapping/test_eval_mapper.py",
+    "mapping/test_geometry_pose.py", "caption/test_caption_clip.py",
+    "parallel/test_sharded_resume.py")
+
+
+def pytest_collection_modifyitems(config, items):
+  here = os.path.dirname(__file__)
+  gone = [f for f in LONG_FILES if not os.path.exists(os.path.join(here, f))]
+  assert not gone, f"tests/conftest.py LONG_FILES names files that are not there: {gone}"
+  def rank(item):
+    path = item.nodeid.split("::")[0].removeprefix("tests/")
+    return LONG_FILES.index(path) if path in LONG_FILES else len(LONG_FILES)
+  items.sort(key=rank)   # stable: the order inside a file and among the rest is kept

@@ -81,9 +81,11 @@ def test_bad_input_is_a_clear_error(capsys):
 def test_explore_frontier_agent_reports_goals(tmp_path, capsys):
   """--agent frontier: the Table 1 baseline drives; its goals are on the report's map."""
   out = tmp_path / "frontier"
+  # The geometric mapper with raw odometry: the goals, not the map's quality, are checked
+  # here (the shipped mapper is compiled and pinned in test_explore_writes_report).
   assert cli.main(["explore", "--agent", "frontier", "--steps", "30", "--frame-every", "30",
-                   "--captioner-checkpoint", "none", "--config.video=False",
-                   "--out", str(out)]) == 0
+                   "--captioner-checkpoint", "none", "--mapper-checkpoint", "none",
+                   "--config.video=False", "--out", str(out)]) == 0
   summary = json.loads((out / "episode.json").read_text())
   assert summary["agent"] == "frontier goals + planner" and summary["steps"] == 30
   assert summary["area_seen_m2"] > 1.0 and 0 < summary["map_iou"] <= 1

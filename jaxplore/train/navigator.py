@@ -382,4 +382,7 @@ def train(config: ml_collections.ConfigDict, workdir: str, progress: bool = True
       advice="lower ppo_global.learning_rate / ppo_local.learning_rate or "
              "ppo_*.max_grad_norm"))
   summary["frames_per_iteration"] = frames
+  # Programs the jitted iteration compiled in this run: 1 unless something retraced it (a
+  # changed shape, dtype or static value between iterations), which costs a full compile.
+  summary["iteration_compiles"] = iteration._cache_size()
   return summary

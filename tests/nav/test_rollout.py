@@ -47,13 +47,15 @@ def test_chunks_equal_one_scan_and_batched_equals_single():
   reset = jax.jit(rollout.batched(functools.partial(rollout.reset, agent)))
   run = lambda steps: jax.jit(rollout.batched(functools.partial(
       rollout.rollout, agent, steps=steps, record=_record), shared=(1,)))
+  run3 = run(3)   # one jitted function for the three 3-step calls: compiled once
   state = reset(keys, keys[::-1], scenes)
   s6, o6 = run(6)(state, None)
-  s3, a = run(3)(state, None)
-  s3, b = run(3)(s3, None)
+  s3, a = run3(state, None)
+  s3, b = run3(s3, None)
   # Two chunks of 3 steps are not one scan of 6 (the stream is split per call), but a run
   # is a pure function of the initial keys: the same chunking gives the same result.
-  s3b, a2 = run(3)(state, None)
+  s3b, a2 = run3(state, None)
+  assert run3._cache_size() == 1
   np.testing.assert_array_equal(np.asarray(a["pose"]), np.asarray(a2["pose"]))
   assert o6["pose"].shape == (2, 6, 3) and b["pose"].shape == (2, 3, 3)
   # Per agent without vmap: the same numbers (the vmap is the only batching).

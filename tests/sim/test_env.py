@@ -212,7 +212,7 @@ def test_bad_camera_and_noise_settings():
 def test_episode_limit_and_auto_reset():
   env = Batched(AutoReset(EpisodeLimit(LocoBotEnv(QUIET), episode_length=3)))
   scenes = jax.tree.map(lambda x: np.stack([x, x]), toy_scene())
-  s = env.reset(jax.random.split(jax.random.PRNGKey(0), 2), scenes)
+  s = jax.jit(env.reset)(jax.random.split(jax.random.PRNGKey(0), 2), scenes)
   assert not bool(s.done.any()) and int(s.info["episodes"][0]) == 0
   step = jax.jit(env.step)
   for t in range(3):

@@ -74,15 +74,11 @@ def test_kill_and_resume_gives_the_same_parameters(runs):
   assert any(moved)   # PPO changed the policies
 
 
-def test_iteration_compiles_once():
-  parts, params = navigator.build(_cfg(1))
-  pool = navigator.scene_pool("small", 2)
-  it = navigator.make_iteration(parts, pool, seed=0)
-  state = navigator.init_state(parts, params, 0)
-  state, loss, finite, _ = it(state, jax.numpy.int32(0))
-  state, loss, finite, m = it(state, jax.numpy.int32(1))
-  assert bool(finite) and np.isfinite(float(loss))
-  assert it._cache_size() == 1
+def test_iteration_compiles_once(runs):
+  # Two iterations in one run (the uninterrupted one) and the resumed run's second: the
+  # jitted iteration compiled one program in each process-level run.
+  assert runs["s2"]["iteration_compiles"] == 1 and runs["s12"]["iteration_compiles"] == 1
+  assert np.isfinite(runs["s2"]["local/loss"]) and np.isfinite(runs["s2"]["global/loss"])
 
 
 def test_evaluate_the_trained_navigator_and_a_baseline(runs, tmp_path, capsys):
