@@ -3,6 +3,16 @@ import sys
 
 os.environ.setdefault("HF_HUB_OFFLINE", "1")
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
+# Most of the suite's time is XLA compiling on the CPU, and LLVM's optimisation of the
+# generated code is about half of each compile. At backend optimisation level 0 the suite's
+# compile-bound tests run 30-50 % faster (benchmarks/README.md, "Wall time on 2 CPU
+# cores"); the few tests whose time is execution, not compiling, ask for the default level
+# on their own jit (`compiler_options`, see tests/train/test_navigator_learns.py). Set in
+# the environment, so the subprocesses some tests start (CLI, 8-device checks) inherit it;
+# an XLA_FLAGS that already sets the level is kept.
+if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
+  os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") +
+                             " --xla_backend_optimization_level=0").strip()
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "sim"))
 
 # The files that take longest (each 1-7 minutes on 2 cores, most of it XLA compiling), run

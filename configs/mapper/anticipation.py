@@ -17,27 +17,9 @@ explored" beyond the apartment's walls) and its mask, the loss is masked to that
 (`mapper.mapper_loss`), and the mapper reports "unknown" outside it (`MapperConfig.
 mask_output`, the default). The same budget as the shipped run: a wall-clock budget
 (max_seconds) ends the run, compile included.
-Measured (one NVIDIA H100 80GB HBM3, commit ca1ca8f, 2026-12-22, `MAPPER_SECONDS=380 bash
-scripts/gpu_mapper.sh`): 13,168 Adam steps of 64 in 381 s (first call 63 s, then 48 steps/s);
-local validation IoU 0.619 (projection 0.234). Shipped as weights/mapper/. Against the
-criteria (issue 16; rows in benchmarks/README.md, "The map outside the apartment"): 0.0 m²
-predicted free outside the footprint on explore's default episode (small/val/0, 300 steps)
-at the true and the scan-matched pose; 2.3 % / 3.1 % (small/test, 8 x 500) and 1.0 % / 2.3 %
-(large/test, 4 x 500) of the predicted free area outside, true / scan-matched pose; IoU and
-Acc above the projection's at the same pose in every row. Before it, the shipped
-whole-window weights (half.py's run) at the true pose there: 40.8 m² (38 %) free outside with
-the fusion and the unmasked output of before issue 16 (the issue's 41 m²), 28.7 m² with
-the fusion that lowers contradicted beliefs, 29.0 m² (30 %) with the output masked to the
-anticipation region too (IoU 0.609; the projection's: 0.482).
-Measured on the CPU at tiny scale (/tmp script of the issue-16 helper: width 0.125, L = 101,
-4 small train apartments, 320 Adam steps of 8, 7.5 min on 2 shared cores), the default
-episode at the true pose, `scripts/eval_outside.py --pose true`:
-  target          IoU    Acc m²  free outside m² (% of free)  occupied outside m²  IoU window
-  whole window    0.482  70.8    74.2 (51 %)                  2.5                  0.304
-  anticipation    0.536  65.1     0.4 (0.8 %)                22.4                  0.432
-  projection      0.482  61.5     0.0 (0 %)                   0.0                  0.482
-(the small mapper's explored channel is soft beyond the walls, so what leaks there is
-called occupied, not free: the outside (1, 0) target keeps such cells off the free map).
+Expected time and result: ~380 s on one H100 (the wall-clock budget), local validation
+IoU ~0.62 (the projection's ~0.23); what the shipped run measured against issue 16's
+criteria is in benchmarks/README.md ("The map outside the apartment").
 """
 from jaxplore.train.config import load_base
 

@@ -13,24 +13,11 @@ rates 1e-3 (local) and 5e-4 (global); the local critic's targets are not clipped
 the 0.2 value clip its value could move 0.2 a PPO update towards returns of several
 metres) and its discount is 0.95 (its goal moves every step: a short horizon).
 PPO runs unrolled (`PPOConfig.unroll`: XLA's CPU backend runs a conv gradient inside a
-while loop ~27x slower): 4.5 s an iteration (0.225 it/s steady, first call 100 s, measured
-resuming runs/nav-cpu), 3.9x the 17.4 s of the rolled loops, ~500 iterations in 40 min.
-
-Measured (runs/nav-cpu, one contended core of the 2-core dev machine, before `unroll`:
-15-19 s an iteration of 800 frames, first call 96 s, 128 iterations = 102,400 frames in
-2,300 s), means over blocks of iterations:
-    iterations   1-10   11-20  21-30  41-50  81-90  121-128
-    reward/local -0.001 0.040  0.063  0.074  0.075  0.078    (greedy controller: 0.081)
-    AS m2 (100)  9.3    12.8   13.7   13.1   13.4   14.4     (iteration 1: 2.7)
-  the local policy learns in ~30 iterations and then plateaus (entropy 1.10 -> 0.25,
-  collisions 11 -> 25 an episode: blocked steps cost nothing); the global policy barely
-  moves in this budget (entropy 5.545 = ln 256 -> 5.18).
-  (AS m2 (100): the area seen by the end of the 100-step training episodes.)
-  `jaxplore evaluate navigator --family small --split val --episodes 4 --steps 300
-  --mapper-checkpoint none` (the evaluation's 128 x 128 camera, resampled to the 36 x 36
-  view; the baselines with their default planner): AS 51.5 m2 (random goals 33.8,
-  frontier 47.4), IoU 0.381 (0.236, 0.373); with --episodes 8: AS 46.4 (random 31.6,
-  frontier 46.5), IoU 0.325 (0.237, 0.340): it beats random goals and ties frontier.
+while loop ~27x slower). Expected time: ~4.5 s an iteration of 800 frames on one core
+(first call ~100 s), ~500 iterations in 40 min. Expected result: the local policy learns
+in ~30 iterations (reward/local ~0.075 a step, a greedy controller's 0.081) and the
+navigator beats random goals on AS; the measured curve and Table 1 rows are in
+benchmarks/README.md ("Table 1 of the paper at CPU scale").
 """
 from jaxplore.train.config import load_base
 
