@@ -134,8 +134,8 @@ def test_resume_then_nan_stops_and_keeps_last_good_checkpoint(first_run):
   workdir, _ = first_run
   saved = ckpt_lib.Checkpointer(workdir).restore_raw(4)
 
-  # Resume: a new train() call (nothing of the first run's objects is alive) restores step 4
-  # with the saved parameters and continues to 6.
+  # What a resume restores: step 4 with the saved parameters, into a fresh model's shapes
+  # (nothing of the first run's objects is used).
   cfg = config_lib.load_config(TINY, SHORT + ["--config.total_steps=6"])
   models, fresh = train.create(jax.random.key(0), *[job.build_configs(cfg)[k]
                                                      for k in ("mapper", "pose")])
@@ -146,34 +146,31 @@ def test_resume_then_nan_stops_and_keeps_last_good_checkpoint(first_run):
   assert int(restored["step"]) == 4
   for path, x in ckpt_lib.flatten(restored).items():
     np.testing.assert_array_equal(np.asarray(x), saved[path])
-  summary = job.train(cfg, workdir, progress=False)
-  assert summary["step"] == 6
+
+  # Resumed with lr = inf, the first update's parameters are non-finite: training must stop
+  # with a clear error, and neither that state nor any later one may be written.
+  bad = config_lib.load_config(TINY, SHORT + ["--config.total_steps=8",
+                                             "--config.checkpoint_every=2",
+                                             "--config.optim.learning_rate=inf"])
+  with pytest.raises(FloatingPointError,
+                     match=r"(?s)non-finite loss or parameters at step 5.*NOT saved.*"
+                           r"checkpoints/4.*learning_rate or set optim.max_grad_norm"):
+    job.train(bad, workdir, progress=False)
+  ck = ckpt_lib.Checkpointer(workdir)
+  assert ck.all_steps() == [2, 4]
+  for path, x in ck.restore_raw().items():
+    np.testing.assert_array_equal(x, saved[path])
+  ck.close()
+  # The advice works: with clipping on (the optimiser state keeps its structure), the same
+  # workdir resumes from the last good checkpoint and goes on, logging no step twice.
+  fixed = config_lib.load_config(TINY, SHORT + ["--config.total_steps=6",
+                                               "--config.optim.max_grad_norm=1.0"])
+  assert job.train(fixed, workdir, progress=False)["step"] == 6
   rows = read_jsonl(f"{workdir}/metrics.jsonl")
   assert [r["step"] for r in rows if "train/loss" in r] == [2, 4, 6]
   ck = ckpt_lib.Checkpointer(workdir)
   assert ck.all_steps() == [2, 4, 6]
-  good = ck.restore_raw(6)
   ck.close()
-
-  # lr = inf makes the first update's parameters non-finite: training must stop with a clear
-  # error, and neither that state nor any later one may be written.
-  bad = config_lib.load_config(TINY, SHORT + ["--config.total_steps=10",
-                                             "--config.checkpoint_every=2",
-                                             "--config.optim.learning_rate=inf"])
-  with pytest.raises(FloatingPointError,
-                     match=r"(?s)non-finite loss or parameters at step 7.*NOT saved.*"
-                           r"checkpoints/6.*learning_rate or set optim.max_grad_norm"):
-    job.train(bad, workdir, progress=False)
-  ck = ckpt_lib.Checkpointer(workdir)
-  assert ck.all_steps() == [2, 4, 6]
-  for path, x in ck.restore_raw().items():
-    np.testing.assert_array_equal(x, good[path])
-  ck.close()
-  # The advice works: with clipping on (the optimiser state keeps its structure), the same
-  # workdir resumes from the last good checkpoint.
-  fixed = config_lib.load_config(TINY, SHORT + ["--config.total_steps=8",
-                                               "--config.optim.max_grad_norm=1.0"])
-  assert job.train(fixed, workdir, progress=False)["step"] == 8
 
 
 def test_clipping_on_or_off_keeps_the_optimiser_tree_and_off_is_exact():
