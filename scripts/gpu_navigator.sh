@@ -52,8 +52,9 @@ for stage in $STAGES; do
     train)
       # One reward at a time on the whole GPU: with five processes sharing it (0.18 of its
       # memory each, 2026-12-22) each first iteration (compile + 64,000 frames) took 376 s,
-      # so none got past it within the budget; how much of that was contention is not known. Each run checkpoints every iteration, so a
-      # later call resumes it (runs/ is kept on a warm machine).
+      # so none got past it within the budget; how much of that was contention is not
+      # known. Each run checkpoints every iteration, so a later call resumes it (runs/ is
+      # kept on a warm machine).
       for r in $REWARDS; do
         jaxplore train navigator \
           --config "configs/navigator/$r.py" --workdir "runs/nav-$r" \

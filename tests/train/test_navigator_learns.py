@@ -99,9 +99,10 @@ def _make(cfg):
     params, opt, _ = ppo.ppo_update(params, opt, batch, k_ppo, graph, pcfg, tx)
     return params, opt, s, jnp.mean(out["reward"])
 
-  # Execution, not compiling, is this test's time: XLA's default optimisation level for it
-  # (tests/conftest.py lowers the level for the rest of the suite; at 0 this runs ~8x slower).
-  fast = jax.jit(iteration, compiler_options={"xla_backend_optimization_level": 2})
+  # Execution, not compiling, is this test's time: XLA's default optimisation level (3) for
+  # it (tests/conftest.py lowers the level for the rest of the suite; at 0 this runs ~8x
+  # slower).
+  fast = jax.jit(iteration, compiler_options={"xla_backend_optimization_level": 3})
   return fast, params0, tx.init(params0)
 
 

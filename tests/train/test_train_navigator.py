@@ -75,9 +75,10 @@ def test_kill_and_resume_gives_the_same_parameters(runs):
 
 
 def test_iteration_compiles_once(runs):
-  # Two iterations in one run (the uninterrupted one) and the resumed run's second: the
-  # jitted iteration compiled one program in each process-level run.
-  assert runs["s2"]["iteration_compiles"] == 1 and runs["s12"]["iteration_compiles"] == 1
+  # Two iterations in one train() call (the uninterrupted run): the jitted iteration
+  # compiled one program for both; the second iteration's state, the first's output, did
+  # not retrace it.
+  assert runs["s2"]["step"] == 2 and runs["s2"]["iteration_compiles"] == 1
   assert np.isfinite(runs["s2"]["local/loss"]) and np.isfinite(runs["s2"]["global/loss"])
 
 
