@@ -8,7 +8,12 @@
 #            under a wall-clock budget of TRAIN_SECONDS (compile included; a rerun
 #            resumes each from its last iteration), then their workdirs packed
 #                                                           -> $OUT/navigators.tar.aa, ...
-#            (cat them | tar -x: runs/nav-<reward>/)
+#            (cat them | tar -x: runs/nav-<reward>/). With BASE_CONFIG set (e.g.
+#            configs/navigator/gpu_small.py) each reward trains on that file instead, with
+#            only the reward's name and scale (read from configs/navigator/<reward>.py), the
+#            budget and no TensorBoard set, TRAIN_PARALLEL runs at a time (2026-12-22's Table
+#            1 runs: BASE_CONFIG=configs/navigator/gpu_small.py, TRAIN_SECONDS 160 one at a
+#            time for three rewards, then 225 three at a time)
 #   eval     Table 1: the trained navigators (runs/nav-*, or carried runs/navigators.tar.*)
 #            and the baselines (AGENTS) on small/val and large/test, EVAL_EPISODES x
 #            EVAL_STEPS, EVAL_PARALLEL processes at a time
@@ -35,6 +40,8 @@ TRAIN_ENVS=${TRAIN_ENVS:-128}
 TRAIN_STEPS=${TRAIN_STEPS:-500}
 TRAIN_SECONDS=${TRAIN_SECONDS:-300}
 GRID=${GRID:-240}
+BASE_CONFIG=${BASE_CONFIG:-}
+TRAIN_PARALLEL=${TRAIN_PARALLEL:-1}
 export PYTHONUNBUFFERED=1
 nvidia-smi --query-gpu=name,memory.total --format=csv > "$OUT/device.txt" 2>&1 || true
 
@@ -56,13 +63,25 @@ for stage in $STAGES; do
       # known. Each run checkpoints every iteration, so a later call resumes it (runs/ is
       # kept on a warm machine).
       for r in $REWARDS; do
-        jaxplore train navigator \
-          --config "configs/navigator/$r.py" --workdir "runs/nav-$r" \
-          --config.num_envs="$TRAIN_ENVS" --config.episode_length="$TRAIN_STEPS" \
-          --config.max_seconds="$TRAIN_SECONDS" --config.navigator.grid="$GRID" \
-          --config.checkpoint_every=1 --config.max_to_keep=1 --config.tensorboard=false \
-          > "$OUT/train-$r.log" 2>&1
+        if [ -n "$BASE_CONFIG" ]; then
+          scale=$(python3 -c "from jaxplore.train import config as c; \
+print(c.load_config_file('configs/navigator/$r.py').reward.scale)")
+          while [ "$(jobs -rp | wc -l)" -ge "$TRAIN_PARALLEL" ]; do wait -n; done
+          XLA_PYTHON_CLIENT_MEM_FRACTION=$(python3 -c "print(round(0.9 / $TRAIN_PARALLEL, 3))") \
+          jaxplore train navigator --config "$BASE_CONFIG" --workdir "runs/nav-$r" \
+            --config.reward.name="$r" --config.reward.scale="$scale" \
+            --config.max_seconds="$TRAIN_SECONDS" --config.tensorboard=false \
+            > "$OUT/train-$r.log" 2>&1 &
+        else
+          jaxplore train navigator \
+            --config "configs/navigator/$r.py" --workdir "runs/nav-$r" \
+            --config.num_envs="$TRAIN_ENVS" --config.episode_length="$TRAIN_STEPS" \
+            --config.max_seconds="$TRAIN_SECONDS" --config.navigator.grid="$GRID" \
+            --config.checkpoint_every=1 --config.max_to_keep=1 --config.tensorboard=false \
+            > "$OUT/train-$r.log" 2>&1
+        fi
       done
+      wait
       # At most 8 files of <= 16 MB come back: one tar, split.
       tar -cf - runs/nav-* | split -b 15M - "$OUT/navigators.tar." ;;
     eval)
