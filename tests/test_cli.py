@@ -21,8 +21,10 @@ def test_explore_writes_report(tmp_path, capsys):
   assert all(1 <= s <= 50 for s in steps) and summary["captions_spoken"] == len(steps)
   assert len(steps) <= summary["drafts_captioned"] <= 50
   said: set[str] = set()
-  for c in summary["captions"]:            # each spoken caption names a landmark not yet said
-    assert set(c["nouns"]) - said and c["clip_s"] >= speaker.PRESETS["small"]["min_clip_s"]
+  preset = speaker.PRESETS["small"]
+  for c in summary["captions"]:   # each spoken caption names a landmark not yet said, or fits
+    new = bool(set(c["nouns"]) - said) and c["clip_s"] >= preset["min_clip_s"]  # its view
+    assert new or c["clip_s"] >= preset["repeat_clip_s"], c                     # very well
     said |= set(c["nouns"])
   assert not summary["landmarks_named_not_present"] or speaker.PRESETS["small"][
       "max_ungrounded"] > 0
@@ -38,8 +40,8 @@ def test_explore_writes_report(tmp_path, capsys):
   # The default agent is the shipped navigator (weights/navigator), its goals on the report.
   assert summary["agent"].endswith("weights/navigator (coverage)") and summary["global_goals"] == 2
   assert os.path.getsize(out / "goals.png") > 0 and "goals.png" in html
-  # explore's numbers, pinned (CPU, 2 cores, measured at 547c85b with the shipped navigator
-  # and captioner; the map's at ca1ca8f with the anticipation mapper shipped 2026-12-22): a change of code that moves them changes results and must say so
+  # explore's numbers, pinned (CPU, 2 cores, measured at 547c85b with the shipped navigator;
+  # the map's at ca1ca8f with the anticipation mapper shipped 2026-12-22): a change of code that moves them changes results and must say so
   # (update these with the measured reason in benchmarks/README.md). The tolerances allow
   # another CPU's float rounding, not a different trajectory.
   pinned = dict(area_seen_m2=(28.33, 0.3), map_iou=(0.1162, 0.005), map_acc_m2=(25.067, 0.3),
@@ -47,7 +49,8 @@ def test_explore_writes_report(tmp_path, capsys):
                 map_outside_free_m2=(0.0, 0.1), path_length_m=(4.546, 0.05))
   for key, (value, tol) in pinned.items():
     assert abs(summary[key] - value) <= tol, (key, summary[key], value)
-  assert summary["collisions"] == 1 and summary["captions_spoken"] == 5
+  # 3 captions since the GPU captioner and its speaker presets shipped (2026-12-22; 5 before)
+  assert summary["collisions"] == 1 and summary["captions_spoken"] == 3
   b = summary["map_state_bytes"]    # every per-env map, counted from the arrays
   # uint8 maps of 961² cells x 2 channels; 3 bit maps of 961 rows of ceil(961 / 8) bytes.
   assert b["global_map"] == b["pose_map"] == b["oracle_map"] == 961 * 961 * 2

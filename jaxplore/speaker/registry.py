@@ -103,6 +103,7 @@ _RANGES: dict[str, tuple[Callable[[object], bool], str]] = {
     "ground_fraction": (lambda v: 0 < v <= 1, "in (0, 1] of the image"),
     "max_ungrounded": (lambda v: v >= 0, ">= 0 landmarks"),
     "min_clip_s": (lambda v: 0 <= v <= 2.5, "in [0, 2.5] (CLIP-S, w = 2.5)"),
+    "repeat_clip_s": (lambda v: v >= 0, ">= 0 (CLIP-S; above 2.5: repeats never speak)"),
 }
 
 

@@ -2,8 +2,9 @@
 
 Why. The threshold speakers decide from the view alone and speak hundreds of times an
 episode; the novelty speaker (`policies.Novelty`) guesses what a caption would name and so
-speaks ~8 times, naming few landmarks: our captioner names objects that are not in view in
-most of its captions, so the view is a poor guess of the caption. ED-S = mean CLIP-S x
+speaks ~8 times, naming few landmarks: a captioner names objects that are not in view (the
+CPU one in most captions, the shipped one in about a third), so the view is a poor guess of
+the caption. ED-S = mean CLIP-S x
 IoU(N, O) x %AS rewards a description that (a) names many of the home's landmarks, (b) names
 few that are not there and (c) is said on views its captions fit. This speaker looks at the
 caption itself before it is said:
@@ -24,46 +25,51 @@ caption itself before it is said:
          a room named while the room is unknown (-1, a doorway) is ungrounded;
        - novel: it names >= `min_new` landmarks (objects or rooms) that no spoken caption of
          the episode has named;
-       - fitting: its CLIP-S is >= `min_clip_s`.
+       - fitting: its CLIP-S is >= `min_clip_s`;
+     or, instead of novel and fitting, a repeat that fits very well: its CLIP-S is >=
+     `repeat_clip_s` (off above 2.5). ED-S is mean CLIP-S x landmark IoU x %AS, so such
+     repeats raise the mean CLIP-S and leave the landmark set, and so the IoU, as it is.
      When it speaks, the caption's landmarks (all of them, as ED-S's N counts them) enter the
-     memory, so a caption whose landmark set has been said never speaks again.
+     memory.
 
 It reads only what the agent observes: the RGB-D view (depth, CLIP), the semantic / instance
 sensor (`visible_fraction` with its instances' categories), the room sensor, and its own
 captions with their CLIP-S; never the environment's object list (ED-S's O) or the pose.
 
 Thresholds per family (`PRESETS`; `parse_speaker("verified", family)`) were chosen by a
-sweep (`eval.episodes.sweep_verified`, the grid `SWEEP_GRID`: 1,080 settings) over the
+sweep (`eval.episodes.sweep_verified`, the grid `SWEEP_GRID`: 6,480 settings) over the
 always-captioned views of the scripted explorer's 8 x 500-step episodes (seed 0, noise 1, the
-shipped CPU captioner, greedy) on small/VAL and large/VAL: the setting with the best mean
-ED-S per family. The tables are reported on small/val and large/TEST, so the small row's
-selection set is also its evaluation set (as the paper's thresholds were chosen), the large
-row's is not. The sweep (`python -m jaxplore.eval.episodes sweep RUN_DIR`), 2026-12-16:
+shipped captioner, greedy) on small/VAL and large/VAL: the setting with the best mean ED-S
+per family (the first of equal ones in the grid's order). The tables are reported on
+small/val and large/TEST, so the small row's selection set is also its evaluation set (as
+the paper's thresholds were chosen), the large row's is not. The presets belong to the
+captioner they were swept with: a captioner that grounds better changes what pays.
 
-  family     best threshold policy   verified (preset)             gain   captions/ep
-  small/val  D >= 1.0: 0.5935        0.6760 (CLIP-S 1.93, IoU .563)  +13.9 %  19.1 of 500
-  large/val  A >= 4.5: 0.3038        0.3536 (CLIP-S 1.89, IoU .804)  +16.4 %  23.5 of 500
+The sweep of 2026-12-22 (`python -m jaxplore.eval.episodes sweep RUN_DIR`), with the GPU
+captioner shipped that day (weights/captioner, 128 x 128, object precision ~0.77):
 
-What the sweep found (the best ED-S over the other settings, small / large):
-  - CLIP-S is the main lever: min_clip_s 1.6: 0.657 / 0.345, 1.7: 0.676 / 0.354, 1.8:
-    0.676 / 0.346, 2.0: 0.570 / 0.273 (too few drafts pass: IoU 0.44 / 0.58).
-  - Grounding is worth less than it seems, because ED-S's O is every landmark of the
-    apartment, seen or not, and our captioner's hallucinations mostly name things the
-    apartment has elsewhere. Strict grounding (max_ungrounded=0) speaks ~7 captions an
-    episode and still beats the best threshold policy on small/val (0.669, +12.8 %), but 2
-    unverified landmarks allowed is best there (0.676); on large apartments (~20 rooms, ~30
-    distinct landmarks) a hallucinated name is nearly always somewhere in the home: 0 allowed
-    gives 0.169, 2 give 0.338, 3 give 0.346, the check off (9: no caption names that many)
-    0.354.
-  - ground_fraction 0.005 / 0.015 / 0.05 changes the best ED-S by <= 0.003 at the chosen
-    max_ungrounded (small: 0.673 / 0.676 / 0.676); 0.015 is the describer's naming threshold
-    (`caption.views.ViewsConfig.min_fraction`), within 1e-4 of the best.
-  - The proposal gates cost ED-S (min_depth 1.0 m: 0.661 / 0.331; min_object 0.05: 0.656 /
-    0.334): they drop views whose drafts would name something new. They stay as settings,
-    off in the presets, for a captioner too slow to draft every view.
-  - min_new 2 is worse than 1 (0.592 / 0.290).
-  - Speaking the best-CLIP-S draft of a short window (3-10 steps) after a passing one, instead
-    of the passing one, did not help (large/val: 0.352 at 3 steps, 0.331 at 10).
+  family     best threshold policy   verified (preset)              gain     captions/ep
+  small/val  O >= 1: 0.6260          0.7946 (CLIP-S 1.99, IoU .576)  +26.9 %  47.4 of 500
+  large/val  A >= 4.5: 0.2994        0.3438 (CLIP-S 1.90, IoU .769)  +14.8 %  133.4 of 500
+
+What it found:
+  - Without repeats (repeat_clip_s off, the 2026-12-16 rule) the best setting beats the
+    thresholds on small/val (0.7408, max_ungrounded 0, min_clip_s 1.8: +18.3 %) but not on
+    large/val: 0.2872, below A >= 4.5 (0.2994) and "always" (0.3017). This captioner names
+    the landmarks in view so reliably that speaking everything reaches the highest landmark
+    IoU (0.769); any rule that drops captions to raise the mean CLIP-S loses landmarks.
+  - Repeats are the lever: on large/val, speaking every grounded new-landmark caption
+    whatever its CLIP-S (min_clip_s 0, max_ungrounded 3) keeps "always"'s IoU (0.769), and
+    adding the repeats with CLIP-S >= 1.9 lifts the mean CLIP-S from 1.67 to 1.90. On
+    small/val strict grounding (max_ungrounded 0) is best with this captioner (it was 2 with
+    the CPU captioner, whose hallucinations mostly named things elsewhere in the home).
+  - ground_fraction 0.005 / 0.015 / 0.05 ties on large/val at the chosen setting.
+
+The sweep of 2026-12-16 with the CPU captioner (64 x 64, since replaced), for the record:
+small/val verified 0.6760 against D >= 1.0 0.5935 (+13.9 %), large/val 0.3536 against
+A >= 4.5 0.3038 (+16.4 %), with min_clip_s 1.8 / 1.7 and max_ungrounded 2 / 9; the proposal
+gates (min_depth 1.0, min_object 0.05) and min_new 2 cost ED-S there; speaking the
+best-CLIP-S draft of a short window after a passing one did not help.
 """
 from __future__ import annotations
 
@@ -85,16 +91,16 @@ from jaxplore.speaker.policies import Speaker, fmt
 # settings override them. max_ungrounded=9 turns the grounding check off (a caption names at
 # most 3 object groups and a room).
 PRESETS: dict[str, dict[str, float | int]] = {
-    "small": dict(min_depth=0.0, min_object=0.0, ground_fraction=0.015, max_ungrounded=2,
-                  min_new=1, min_clip_s=1.8),
-    "large": dict(min_depth=0.0, min_object=0.0, ground_fraction=0.015, max_ungrounded=9,
-                  min_new=1, min_clip_s=1.7),
+    "small": dict(min_depth=0.0, min_object=0.0, ground_fraction=0.005, max_ungrounded=0,
+                  min_new=1, min_clip_s=1.5, repeat_clip_s=2.0),
+    "large": dict(min_depth=0.0, min_object=0.0, ground_fraction=0.005, max_ungrounded=3,
+                  min_new=1, min_clip_s=0.0, repeat_clip_s=1.9),
 }
-# The sweep's grid (module docstring): 9 x 5 x 3 x 2 x 2 x 2 = 1,080 settings.
+# The sweep's grid (module docstring): 9 x 5 x 3 x 2 x 2 x 2 x 6 = 6,480 settings.
 SWEEP_GRID: dict[str, tuple[float, ...]] = dict(
     min_clip_s=(0.0, 1.2, 1.4, 1.5, 1.6, 1.7, 1.8, 1.9, 2.0), max_ungrounded=(0, 1, 2, 3, 9),
     ground_fraction=(0.005, 0.015, 0.05), min_new=(1, 2), min_depth=(0.0, 1.0),
-    min_object=(0.0, 0.05))
+    min_object=(0.0, 0.05), repeat_clip_s=(1.8, 1.9, 2.0, 2.1, 2.2, 3.0))
 
 
 @struct.dataclass
@@ -180,6 +186,9 @@ class Verified(Speaker):
     max_ungrounded: check: landmarks a spoken caption may name that fail grounding (>= 0).
     min_new: check: landmarks not yet said that a spoken caption names (>= 1).
     min_clip_s: check: CLIP-S a spoken caption reaches (0..2.5).
+    repeat_clip_s: check: a grounded draft that names nothing new is still spoken when its
+      CLIP-S reaches this (> 2.5 = never, the default). ED-S averages CLIP-S over the spoken
+      captions, so well-matched repeats raise it without lowering the landmark IoU.
   """
   min_depth: float = 0.0
   min_object: float = 0.0
@@ -187,6 +196,7 @@ class Verified(Speaker):
   max_ungrounded: int = 0
   min_new: int = 1
   min_clip_s: float = 1.6
+  repeat_clip_s: float = 3.0
   name: ClassVar[str] = "verified"
   needs_draft: ClassVar[bool] = True
 
@@ -224,10 +234,10 @@ class Verified(Speaker):
   def verify(self, state: SpeakerState, inputs: SpeakerInput,
              draft: Draft) -> tuple[jax.Array, SpeakerState]:
     """Stage 3, one step: (spoke [] bool, next state). Pure, jittable; vmap for a batch."""
+    novel = (self.new_landmarks(state, draft) >= self.min_new) & (draft.clip_s >= self.min_clip_s)
     spoke = (jnp.asarray(draft.valid, bool)
              & (self.ungrounded(inputs, draft) <= self.max_ungrounded)
-             & (self.new_landmarks(state, draft) >= self.min_new)
-             & (draft.clip_s >= self.min_clip_s))
+             & (novel | (draft.clip_s >= self.repeat_clip_s)))
     return spoke, SpeakerState(
         steps=state.steps + 1,
         spoken=state.spoken + spoke.astype(jnp.int32),
@@ -239,7 +249,8 @@ class Verified(Speaker):
   def spec(self) -> str:
     return (f"verified:min_depth={fmt(self.min_depth)},min_object={fmt(self.min_object)},"
             f"ground_fraction={fmt(self.ground_fraction)},max_ungrounded={self.max_ungrounded},"
-            f"min_new={self.min_new},min_clip_s={fmt(self.min_clip_s)}")
+            f"min_new={self.min_new},min_clip_s={fmt(self.min_clip_s)}"
+            + (f",repeat_clip_s={fmt(self.repeat_clip_s)}" if self.repeat_clip_s <= 2.5 else ""))
 
 
 def verify_over(speaker: Verified, inputs: SpeakerInput, drafts: Draft,

@@ -39,7 +39,8 @@ def test_writes_every_caption_with_its_step_view_nouns_and_clip_s(run):
   always = doc["speakers"]["always"]["captions"]
   assert [c["step"] for c in always] == list(range(1, 11))
   views = np.load(out / "run" / doc["views"])
-  assert views["frames"].shape == (10, 64, 64, 3) and views["frames"].dtype == np.uint8
+  # the views as the shipped captioner saw them: its 128 x 128 input (the camera here is 32)
+  assert views["frames"].shape == (10, 128, 128, 3) and views["frames"].dtype == np.uint8
   assert list(views["steps"]) == list(range(1, 11))
   for c in always:
     assert views["steps"][c["view"]] == c["step"]

@@ -13,7 +13,7 @@ from jaxplore.scenes import catalog
 CHAIR, BED, SOFA, LAMP = (catalog.CATEGORY_ID[n] for n in ("chair", "bed", "couch", "lamp"))
 BEDROOM, KITCHEN = catalog.ROOM_ID["bedroom"], catalog.ROOM_ID["kitchen"]
 STRICT = "verified:min_depth=0,min_object=0,ground_fraction=0.015,max_ungrounded=0,min_new=1," \
-         "min_clip_s=1.6"
+         "min_clip_s=1.6,repeat_clip_s=3"
 
 
 def view(fractions=(), room=-1, depth=2.0):
@@ -78,8 +78,33 @@ def test_speaks_only_grounded_new_and_fitting_drafts():
   assert spoke == [True, False, True, False, False, False, True, False, False, False, False]
 
 
+def test_repeats_speak_only_grounded_and_at_repeat_clip_s():
+  # repeat_clip_s: a grounded draft that names nothing new speaks when its CLIP-S reaches
+  # it; a new landmark still needs min_clip_s; a hallucination never speaks.
+  steps = [  # (view, draft landmarks, CLIP-S, fires?, why)
+      (view([(CHAIR, 0.2)], BEDROOM), ["bedroom", "chair"], 1.7, True, "new, >= min_clip_s"),
+      (view([(CHAIR, 0.3)], BEDROOM), ["bedroom", "chair"], 1.9, False, "repeat under 2.0"),
+      (view([(CHAIR, 0.3)], BEDROOM), ["bedroom", "chair"], 2.0, True, "repeat at 2.0"),
+      (view([(CHAIR, 0.3)], BEDROOM), ["bedroom", "bed"], 2.3, False, "bed hallucinated"),
+      (view([(BED, 0.3)], BEDROOM), ["bedroom", "bed"], 1.5, False, "new bed, CLIP-S < 1.6"),
+      (view([(BED, 0.3)], BEDROOM), ["bed"], 2.1, True, "new bed, repeat-level CLIP-S"),
+  ]
+  sp = S.parse_speaker(STRICT.replace("repeat_clip_s=3", "repeat_clip_s=2.0"))
+  assert sp.repeat_clip_s == 2.0 and "repeat_clip_s=2" in sp.spec
+  _, spoke, state = run(sp, [s[0] for s in steps], [s[1] for s in steps],
+                        [s[2] for s in steps])
+  for (*_, want, why), got in zip(steps, spoke):
+    assert got == want, why
+  assert int(state.spoken) == 3
+  # Off (> 2.5, the default): the spec does not name it and the repeats stay silent.
+  off = S.parse_speaker(STRICT)
+  assert "repeat_clip_s" not in off.spec
+  assert run(off, [s[0] for s in steps], [s[1] for s in steps], [s[2] for s in steps])[1] \
+      == [True, False, False, False, False, True]
+
+
 def test_proposal_gates():
-  sp = S.parse_speaker("verified:min_depth=1.0,min_object=0.1,min_clip_s=0")
+  sp = S.parse_speaker("verified:min_depth=1.0,min_object=0.1,min_clip_s=0,repeat_clip_s=3")
   views = [view([(CHAIR, 0.2)], depth=0.9), view([(CHAIR, 0.2)], depth=1.0),
            view([(CHAIR, 0.09), (BED, 0.09)]), view([(catalog.CATEGORY_ID["door frame"], 0.5)]),
            view([(BED, 0.1)])]
@@ -148,7 +173,7 @@ def test_spec_presets_and_round_trip():
     ("verified:max_ungrounded=0.5", "expected an integer"),
     ("verified:ground_fraction=0", r"in \(0, 1\]"),
     ("verified:min_object=2", r"in \[0, 1\]"), ("verified:min_new=0", ">= 1"),
-    ("verified:loud=1", "no setting 'loud'"),
+    ("verified:loud=1", "no setting 'loud'"), ("verified:repeat_clip_s=-1", ">= 0"),
 ])
 def test_bad_specs_fail_clearly(spec, match):
   with pytest.raises(ValueError, match=match):
