@@ -161,10 +161,11 @@ def test_resume_then_nan_stops_and_keeps_last_good_checkpoint(first_run):
   for path, x in ck.restore_raw().items():
     np.testing.assert_array_equal(x, saved[path])
   ck.close()
-  # The advice works: with clipping on (the optimiser state keeps its structure), the same
-  # workdir resumes from the last good checkpoint and goes on, logging no step twice.
-  fixed = config_lib.load_config(TINY, SHORT + ["--config.total_steps=6",
-                                               "--config.optim.max_grad_norm=1.0"])
+  # The advice works: with the learning rate back, the same workdir resumes from the last
+  # good checkpoint and goes on, logging no step twice. (The first run's program again, so
+  # the persistent compilation cache serves it; that clipping on keeps the optimiser
+  # state's structure is test_clipping_on_or_off_keeps_the_optimiser_tree_and_off_is_exact.)
+  fixed = config_lib.load_config(TINY, SHORT + ["--config.total_steps=6"])
   assert job.train(fixed, workdir, progress=False)["step"] == 6
   rows = read_jsonl(f"{workdir}/metrics.jsonl")
   assert [r["step"] for r in rows if "train/loss" in r] == [2, 4, 6]
