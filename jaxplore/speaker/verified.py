@@ -4,10 +4,9 @@ Why. The threshold speakers decide from the view alone and speak hundreds of tim
 episode; the novelty speaker (`policies.Novelty`) guesses what a caption would name and so
 speaks ~8 times, naming few landmarks: a captioner names objects that are not in view (the
 CPU one in most captions, the shipped one in about a third), so the view is a poor guess of
-the caption. ED-S = mean CLIP-S x
-IoU(N, O) x %AS rewards a description that (a) names many of the home's landmarks, (b) names
-few that are not there and (c) is said on views its captions fit. This speaker looks at the
-caption itself before it is said:
+the caption. ED-S = mean CLIP-S x IoU(N, O) x %AS rewards a description that (a) names many
+of the home's landmarks, (b) names few that are not there and (c) is said on views its
+captions fit. This speaker looks at the caption itself before it is said:
 
   1. Proposal (on device, per step, `Verified.speak`): the view is worth a draft when its mean
      depth is >= `min_depth` m (0 = off) and some object instance covers >= `min_object` of
@@ -234,7 +233,8 @@ class Verified(Speaker):
   def verify(self, state: SpeakerState, inputs: SpeakerInput,
              draft: Draft) -> tuple[jax.Array, SpeakerState]:
     """Stage 3, one step: (spoke [] bool, next state). Pure, jittable; vmap for a batch."""
-    novel = (self.new_landmarks(state, draft) >= self.min_new) & (draft.clip_s >= self.min_clip_s)
+    novel = ((self.new_landmarks(state, draft) >= self.min_new)
+             & (draft.clip_s >= self.min_clip_s))
     spoke = (jnp.asarray(draft.valid, bool)
              & (self.ungrounded(inputs, draft) <= self.max_ungrounded)
              & (novel | (draft.clip_s >= self.repeat_clip_s)))
