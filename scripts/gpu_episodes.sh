@@ -20,8 +20,7 @@
 # CPU smoke run: OUT=/tmp/oe EPISODES=1 STEPS=20 FAMILIES=small:val bash scripts/gpu_episodes.sh
 set -uo pipefail
 # Where the package is on PYTHONPATH only (a device machine), the CLI is the module; an array,
-# not a shell function, so `timeout` can run it (it runs programs only: 2026-12-22's first
-# call failed with exit 127 on a function).
+# not a shell function, so `timeout` can run it (timeout runs programs, not functions).
 if command -v jaxplore > /dev/null; then J=(jaxplore); else J=(python3 -m jaxplore.cli); fi
 : "${OUT:?set OUT to a results folder}"
 mkdir -p "$OUT"

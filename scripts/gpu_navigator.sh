@@ -11,9 +11,8 @@
 #            (cat them | tar -x: runs/nav-<reward>/). With BASE_CONFIG set (e.g.
 #            configs/navigator/gpu_small.py) each reward trains on that file instead, with
 #            only the reward's name and scale (read from configs/navigator/<reward>.py), the
-#            budget and no TensorBoard set, TRAIN_PARALLEL runs at a time (2026-12-22's Table
-#            1 runs: BASE_CONFIG=configs/navigator/gpu_small.py, TRAIN_SECONDS 160 one at a
-#            time for three rewards, then 225 three at a time)
+#            budget and no TensorBoard set, TRAIN_PARALLEL runs at a time (how Table 1's
+#            H100 rows were trained: benchmarks/README.md, "Table 1 on one H100")
 #   eval     Table 1: the trained navigators (runs/nav-*, or carried runs/navigators.tar.*)
 #            and the baselines (AGENTS) on small/val and large/test, EVAL_EPISODES x
 #            EVAL_STEPS, EVAL_PARALLEL processes at a time
@@ -57,11 +56,10 @@ for stage in $STAGES; do
         --modes env,mapping,eval,train --calls 2 --csv "$OUT/navigator.csv" \
         > "$OUT/bench.log" 2>&1 ;;
     train)
-      # One reward at a time on the whole GPU: with five processes sharing it (0.18 of its
-      # memory each, 2026-12-22) each first iteration (compile + 64,000 frames) took 376 s,
-      # so none got past it within the budget; how much of that was contention is not
-      # known. Each run checkpoints every iteration, so a later call resumes it (runs/ is
-      # kept on a warm machine).
+      # The paper-config rewards one at a time on the whole GPU: five processes sharing it
+      # did not get past their first iteration within a call (benchmarks/README.md, "Device
+      # attempts"). Each run checkpoints, so a later call resumes it (runs/ is kept on a
+      # warm machine).
       for r in $REWARDS; do
         if [ -n "$BASE_CONFIG" ]; then
           scale=$(python3 -c "from jaxplore.train import config as c; \

@@ -41,15 +41,16 @@ def test_explore_writes_report(tmp_path, capsys):
   assert summary["agent"].endswith("weights/navigator (coverage)") and summary["global_goals"] == 2
   assert os.path.getsize(out / "goals.png") > 0 and "goals.png" in html
   # explore's numbers, pinned (CPU, 2 cores, measured at 547c85b with the shipped navigator;
-  # the map's at ca1ca8f with the anticipation mapper shipped 2026-12-22): a change of code that moves them changes results and must say so
-  # (update these with the measured reason in benchmarks/README.md). The tolerances allow
-  # another CPU's float rounding, not a different trajectory.
+  # the map's at ca1ca8f with the anticipation mapper): a change of code that moves them
+  # changes results and must say so (update these with the measured reason in
+  # benchmarks/README.md). The tolerances allow another CPU's float rounding, not a
+  # different trajectory.
   pinned = dict(area_seen_m2=(28.33, 0.3), map_iou=(0.1162, 0.005), map_acc_m2=(25.067, 0.3),
                 map_as_m2=(18.705, 0.2), pose_final_m=(0.0625, 0.005),
                 map_outside_free_m2=(0.0, 0.1), path_length_m=(4.546, 0.05))
   for key, (value, tol) in pinned.items():
     assert abs(summary[key] - value) <= tol, (key, summary[key], value)
-  # 3 captions since the GPU captioner and its speaker presets shipped (2026-12-22; 5 before)
+  # the captions the shipped captioner and the verified speaker's small preset speak here
   assert summary["collisions"] == 1 and summary["captions_spoken"] == 3
   b = summary["map_state_bytes"]    # every per-env map, counted from the arrays
   # uint8 maps of 961² cells x 2 channels; 3 bit maps of 961 rows of ceil(961 / 8) bytes.

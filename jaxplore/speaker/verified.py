@@ -44,31 +44,12 @@ small/val and large/TEST, so the small row's selection set is also its evaluatio
 the paper's thresholds were chosen), the large row's is not. The presets belong to the
 captioner they were swept with: a captioner that grounds better changes what pays.
 
-The sweep of 2026-12-22 (`python -m jaxplore.eval.episodes sweep RUN_DIR`), with the GPU
-captioner shipped that day (weights/captioner, 128 x 128, object precision ~0.77):
-
-  family     best threshold policy   verified (preset)              gain     captions/ep
-  small/val  O >= 1: 0.6260          0.7946 (CLIP-S 1.99, IoU .576)  +26.9 %  47.4 of 500
-  large/val  A >= 4.5: 0.2994        0.3438 (CLIP-S 1.90, IoU .769)  +14.8 %  133.4 of 500
-
-What it found:
-  - Without repeats (repeat_clip_s off, the 2026-12-16 rule) the best setting beats the
-    thresholds on small/val (0.7408, max_ungrounded 0, min_clip_s 1.8: +18.3 %) but not on
-    large/val: 0.2872, below A >= 4.5 (0.2994) and "always" (0.3017). This captioner names
-    the landmarks in view so reliably that speaking everything reaches the highest landmark
-    IoU (0.769); any rule that drops captions to raise the mean CLIP-S loses landmarks.
-  - Repeats are the lever: on large/val, speaking every grounded new-landmark caption
-    whatever its CLIP-S (min_clip_s 0, max_ungrounded 3) keeps "always"'s IoU (0.769), and
-    adding the repeats with CLIP-S >= 1.9 lifts the mean CLIP-S from 1.67 to 1.90. On
-    small/val strict grounding (max_ungrounded 0) is best with this captioner (it was 2 with
-    the CPU captioner, whose hallucinations mostly named things elsewhere in the home).
-  - ground_fraction 0.005 / 0.015 / 0.05 ties on large/val at the chosen setting.
-
-The sweep of 2026-12-16 with the CPU captioner (64 x 64, since replaced), for the record:
-small/val verified 0.6760 against D >= 1.0 0.5935 (+13.9 %), large/val 0.3536 against
-A >= 4.5 0.3038 (+16.4 %), with min_clip_s 1.8 / 1.7 and max_ungrounded 2 / 9; the proposal
-gates (min_depth 1.0, min_object 0.05) and min_new 2 cost ED-S there; speaking the
-best-CLIP-S draft of a short window after a passing one did not help.
+What the sweeps found, with their numbers, is in benchmarks/README.md ("The verified
+speaker's sweeps"). In short: with a captioner that names what is in view, speaking every
+caption already reaches the highest landmark IoU, so a rule that drops captions to raise the
+mean CLIP-S loses landmarks; on large apartments the lever is to keep every grounded caption
+that names a new landmark and add the repeats that fit their view very well
+(`repeat_clip_s`).
 """
 from __future__ import annotations
 
