@@ -49,6 +49,11 @@ CLIP_CFG=${CLIP_CFG:-configs/clip/look.py}; CAP_CFG=${CAP_CFG:-configs/captioner
 # Steps (empty: the config's); BATCH and LOG apply to both jobs when set.
 CLIP_STEPS=${CLIP_STEPS:-}; XE_STEPS=${XE_STEPS:-}; SCST_STEPS=${SCST_STEPS:-400}
 BATCH=${BATCH:-}; LOG=${LOG:-}
+# More overrides of the captioner config for both its stages, e.g.
+# CAP_ARGS="--config.scst.hallucination_weight=2.0" (word-split: no spaces inside a value).
+CAP_ARGS=${CAP_ARGS:-}
+# The command the manifest records (say the overrides the call set).
+RECIPE_CMD=${RECIPE_CMD:-"OUT=\$OUT bash scripts/gpu_captioner.sh"}
 # Budgets, seconds: the views stage starts no train shard after VIEWS_SECONDS (val and test
 # always complete, the train folders keep the shards done); the training stages' loops stop
 # at their caps (max_seconds), which shrink to what is left once the later stages' needs
@@ -104,7 +109,7 @@ say "clip exit $?: $(grep -o '"val/[a-z_0-9@]*": [0-9.]*' $OUT/clip.log | tr '\n
 
 # ------------------------------------------------------------------------- 3-4. captioner
 C=("${D[@]}" --config.clip_workdir=$WORK/clip --config.data.test_dir=$DATA/test
-   --config.data.test_count=$(( 2 * N_EVAL )))
+   --config.data.test_count=$(( 2 * N_EVAL )) $CAP_ARGS)
 if [ -n "$XE_STEPS" ]; then
   C+=(--config.xe.steps=$XE_STEPS --config.eval_every=$XE_STEPS
       --config.checkpoint_every=$XE_STEPS)
@@ -156,7 +161,7 @@ python3 scripts/table2.py $WORK --export-sidecars 2>&1 | tee -a "$LOG_FILE"
 rm -rf $WORK/ship
 python3 scripts/ship_captioner.py --captioner $WORK/captioner --clip $WORK/clip \
     --out $WORK/ship/captioner --device "$DEVICE" --tar $OUT/captioner.tar \
-    --command "OUT=\$OUT bash scripts/gpu_captioner.sh" 2>&1 | tee -a "$LOG_FILE"
+    --command "$RECIPE_CMD" 2>&1 | tee -a "$LOG_FILE"
 say "ship exit $?"
 (cd $WORK && tar -cf $OUT/results.tar $(ls -d */eval-*.json */metrics.jsonl */sidecar.json \
     2>/dev/null)) && say "results.tar: $(du -h $OUT/results.tar | cut -f1)"
