@@ -72,6 +72,10 @@ say() { echo "[$(( SECONDS - START ))s] $*" | tee -a "$LOG_FILE"; }
 left() { echo $(( BUDGET - (SECONDS - START) )); }
 # cap SECONDS LATER: min(SECONDS, time left - LATER - JOB_NEED), at least 10.
 cap() { local c=$1 l=$(( $(left) - $2 - JOB_NEED )); [ $l -lt $c ] && c=$l; [ $c -lt 10 ] && c=10; echo $c; }
+# Stop rather than train a starved model: a cap under half its stage's ask means BUDGET is
+# too small for the later stages' reserves (a CLIP of 100 steps captions nothing well).
+enough() { [ "$1" -ge $(( $2 / 2 )) ] || { say "$3: only ${1}s of the ${2}s asked are left" \
+    "(BUDGET $BUDGET); raise BUDGET or lower the later stages' *_SECONDS"; exit 1; }; }
 say "device: $(nvidia-smi --query-gpu=name --format=csv,noheader 2>/dev/null || echo cpu)," \
     "commit ${JAXPLORE_COMMIT:-$(git rev-parse --short HEAD 2>/dev/null)}"
 
@@ -101,6 +105,7 @@ CLIP=(); [ -n "$CLIP_STEPS" ] && CLIP=(--config.total_steps=$CLIP_STEPS
     --config.eval_every=$CLIP_STEPS --config.checkpoint_every=$CLIP_STEPS
     --config.optim.warmup_steps=$(( CLIP_STEPS / 10 + 1 )))
 S=$(cap $CLIP_SECONDS $(( XE_SECONDS + SCST_SECONDS + 2 * JOB_NEED + EVAL_NEED + SHIP_NEED )))
+enough $S $CLIP_SECONDS clip
 say "clip: up to ${S}s of steps"
 timeout $(( S + JOB_NEED + 60 )) "${J[@]}" train clip --config $CLIP_CFG --workdir $WORK/clip \
     "${D[@]}" "${CLIP[@]}" --config.max_seconds=$S > $OUT/clip.log 2>&1
@@ -115,6 +120,7 @@ if [ -n "$XE_STEPS" ]; then
       --config.checkpoint_every=$XE_STEPS)
 fi
 S=$(cap $XE_SECONDS $(( SCST_SECONDS + JOB_NEED + EVAL_NEED + SHIP_NEED )))
+enough $S $XE_SECONDS xe
 say "xe: up to ${S}s of steps"
 timeout $(( S + JOB_NEED + 60 )) "${J[@]}" train captioner --config $CAP_CFG \
     --workdir $WORK/captioner "${C[@]}" --config.scst.steps=0 --config.max_seconds=$S \

@@ -10,9 +10,12 @@ os.environ.setdefault("JAX_PLATFORMS", "cpu")
 # on their own jit (`compiler_options`, see tests/train/test_navigator_learns.py). Set in
 # the environment, so the subprocesses some tests start (CLI, 8-device checks) inherit it;
 # an XLA_FLAGS that already sets the level is kept.
-if "xla_backend_optimization_level" not in os.environ.get("XLA_FLAGS", ""):
-  os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") +
-                             " --xla_backend_optimization_level=0").strip()
+# XLA's CPU fusion emitters (the default) compile the suite's programs ~30 % slower than the
+# older loop emitters, which run them about as fast (benchmarks/README.md, "Wall time on 2
+# CPU cores"): the tests use the older ones, an XLA_FLAGS that chooses is kept.
+for flag in ("--xla_backend_optimization_level=0", "--xla_cpu_use_fusion_emitters=false"):
+  if flag.split("=")[0] not in os.environ.get("XLA_FLAGS", ""):
+    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + flag).strip()
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "sim"))
 
 # The files that take longest (each 1-7 minutes on 2 cores, most of it XLA compiling), run

@@ -10,7 +10,10 @@ gradient steps in 1.18M frames than the shipped CPU navigator (8 envs) made in 1
 coverage run fell below random goals on small/val (benchmarks/README.md, "Table 1 on one
 H100"). 32 envs x 100 steps = 3,200 frames an iteration with the same 4 x 4 (local) and
 4 x 2 (global) minibatch epochs; everything else is gpu_small.py's.
-Expected time: not measured before the run; the measured rate is in benchmarks/README.md.
+Expected time: on one H100 shared by three such runs, ~110 s to the first iteration, then
+~0.37 iterations/s each (~1,200 frames/s: an iteration costs about what one of 128 envs
+does); ~125 iterations (400k frames) in 450 s. Expected result: the b32 rows of
+benchmarks/results/table1.csv (benchmarks/README.md, "Table 1 on one H100").
 """
 from jaxplore.train.config import load_base
 

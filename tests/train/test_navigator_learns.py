@@ -102,7 +102,8 @@ def _make(cfg):
   # Execution, not compiling, is this test's time: XLA's default optimisation level (3) for
   # it (tests/conftest.py lowers the level for the rest of the suite; at 0 this runs ~8x
   # slower).
-  fast = jax.jit(iteration, compiler_options={"xla_backend_optimization_level": 3})
+  fast = jax.jit(iteration, compiler_options={"xla_backend_optimization_level": 3,
+                                               "xla_cpu_use_fusion_emitters": True})
   return fast, params0, tx.init(params0)
 
 

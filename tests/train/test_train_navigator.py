@@ -39,16 +39,23 @@ def _params(workdir):
 
 @pytest.fixture(scope="module")
 def runs(tmp_path_factory):
+  # The straight run goes 0 -> 2 (checkpoints at 1 and 2). A run killed after logging step 2
+  # but before saving it is that run without its step-2 checkpoint; resumed, it must reach
+  # the straight run's parameters bit for bit (every key derives from (seed, step)).
+  import shutil
   straight = str(tmp_path_factory.mktemp("straight"))
-  resumed = str(tmp_path_factory.mktemp("resumed"))
   s2 = navigator.train(_cfg(2), straight, progress=False)
-  s1 = navigator.train(_cfg(1), resumed, progress=False)
+  resumed = str(tmp_path_factory.mktemp("resumed") / "run")
+  shutil.copytree(straight, resumed)
+  steps = [d for d in os.listdir(os.path.join(resumed, "checkpoints")) if d.isdigit()]
+  assert sorted(map(int, steps)) == [1, 2]
+  shutil.rmtree(os.path.join(resumed, "checkpoints", "2"))
   s12 = navigator.train(_cfg(2), resumed, progress=False)
-  return dict(straight=straight, resumed=resumed, s2=s2, s1=s1, s12=s12)
+  return dict(straight=straight, resumed=resumed, s2=s2, s12=s12)
 
 
 def test_training_runs_logs_and_checkpoints(runs):
-  assert runs["s2"]["step"] == 2 and runs["s1"]["step"] == 1 and runs["s12"]["step"] == 2
+  assert runs["s2"]["step"] == 2 and runs["s12"]["step"] == 2
   rows = [json.loads(l) for l in open(os.path.join(runs["straight"], "metrics.jsonl"))]
   assert [r["step"] for r in rows] == [1, 2]
   for key in ("local/loss", "global/loss", "reward/exploration", "reward/local",
