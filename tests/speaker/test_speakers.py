@@ -1,4 +1,5 @@
 """Speaker policies on hand-made observations, spec parsing, activation and its calibration."""
+import functools
 import types as pytypes
 
 import jax
@@ -253,7 +254,10 @@ def test_activation_value_is_the_mean_of_the_projected_conv_features():
   rng = np.random.default_rng(0)
   frames = rng.integers(0, 256, (2, 48, 40, 3), dtype=np.uint8)    # resized to 32 x 32
 
-  @jax.jit
+  # XLA's default CPU emitters (tests/conftest.py sets the older ones for compile speed):
+  # the random CLIP's values of the two frames differ by ~1e-8 (a few float32 ulps), and in
+  # the suite the older emitters made them equal: no threshold separates equal values.
+  @functools.partial(jax.jit, compiler_options={"xla_cpu_use_fusion_emitters": True})
   def both(state, frames):
     values = jax.vmap(S.activation_value, in_axes=(None, None, 0))(graphdef, state, frames)
     # The paper's recipe by hand: the last conv feature map, projected to d by the attention
