@@ -10,9 +10,10 @@ os.environ.setdefault("JAX_PLATFORMS", "cpu")
 # on their own jit (`compiler_options`, see tests/train/test_navigator_learns.py). Set in
 # the environment, so the subprocesses some tests start (CLI, 8-device checks) inherit it;
 # an XLA_FLAGS that already sets the level is kept.
-# XLA's CPU fusion emitters (the default) compile the suite's programs ~30 % slower than the
-# older loop emitters, which run them about as fast (benchmarks/README.md, "Wall time on 2
-# CPU cores"): the tests use the older ones, an XLA_FLAGS that chooses is kept.
+# XLA's CPU fusion emitters (the default) compile the suite's programs up to ~40 % slower
+# than the older loop emitters, which run them about as fast (benchmarks/README.md, "Wall
+# time on 2 CPU cores"): the tests use the older ones; an XLA_FLAGS that chooses is kept.
+# Tests of a bit-exact property jit with the default emitters (`compiler_options`).
 for flag in ("--xla_backend_optimization_level=0", "--xla_cpu_use_fusion_emitters=false"):
   if flag.split("=")[0] not in os.environ.get("XLA_FLAGS", ""):
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + flag).strip()
