@@ -2,7 +2,7 @@
 
     jaxplore train navigator --config configs/navigator/gpu_small_b32.py \
         --workdir runs/nav-b32-<reward> --config.reward.name=<reward> \
-        --config.reward.scale=<configs/navigator/<reward>.py's> --config.max_seconds=480
+        --config.reward.scale=<configs/navigator/<reward>.py's> --config.max_seconds=450
     # = BASE_CONFIG=configs/navigator/gpu_small_b32.py STAGES=train bash scripts/gpu_navigator.sh
 
 Why: at 128 envs (12,800 frames a PPO iteration) the H100 runs of gpu_small.py made fewer

@@ -116,7 +116,8 @@ def test_ppo_minibatches_from_a_time_by_env_batch_equal_the_flattened_ones():
   cfg = ppo.PPOConfig(epochs=2, minibatches=3)
   tx = ppo.make_optimizer(cfg)
   # XLA's default CPU emitters, which users run: bit equality is a property of one compiler,
-  # and the suite's (tests/conftest.py) order a reduction of these two layouts differently.
+  # and the suite's older emitters (tests/conftest.py) order a reduction of these two
+  # layouts differently.
   update = jax.jit(ppo.ppo_update, static_argnames=("graphdef", "cfg", "tx"),
                    compiler_options={"xla_cpu_use_fusion_emitters": True})
   key = jax.random.key(4)
