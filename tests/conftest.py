@@ -14,8 +14,17 @@ os.environ.setdefault("JAX_PLATFORMS", "cpu")
 # than the older loop emitters, which run them about as fast (benchmarks/README.md, "Wall
 # time on 2 CPU cores"): the tests use the older ones; an XLA_FLAGS that chooses is kept.
 # Tests of a bit-exact property jit with the default emitters (`compiler_options`).
+def _xla_knows(flag: str) -> bool:
+  # An XLA_FLAGS entry the installed XLA does not know aborts the process (not an error
+  # one can catch): ask a child first (~2 s, once: the pytest-xdist workers inherit it).
+  import subprocess
+  env = dict(os.environ, XLA_FLAGS=flag, JAX_PLATFORMS="cpu")
+  return subprocess.run([sys.executable, "-c", "import jax; jax.devices()"], env=env,
+                        capture_output=True).returncode == 0
+
+
 for flag in ("--xla_backend_optimization_level=0", "--xla_cpu_use_fusion_emitters=false"):
-  if flag.split("=")[0] not in os.environ.get("XLA_FLAGS", ""):
+  if flag.split("=")[0] not in os.environ.get("XLA_FLAGS", "") and _xla_knows(flag):
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + flag).strip()
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "sim"))
 
