@@ -22,9 +22,11 @@ def test_explore_writes_report(tmp_path, capsys):
   assert len(steps) <= summary["drafts_captioned"] <= 50
   said: set[str] = set()
   preset = speaker.PRESETS["small"]
-  for c in summary["captions"]:   # each spoken caption names a landmark not yet said, or fits
-    new = bool(set(c["nouns"]) - said) and c["clip_s"] >= preset["min_clip_s"]  # its view
-    assert new or c["clip_s"] >= preset["repeat_clip_s"], c                     # very well
+  # Each spoken caption names a landmark not yet said (at min_clip_s), or fits its view very
+  # well (a repeat at repeat_clip_s).
+  for c in summary["captions"]:
+    new = bool(set(c["nouns"]) - said) and c["clip_s"] >= preset["min_clip_s"]
+    assert new or c["clip_s"] >= preset["repeat_clip_s"], c
     said |= set(c["nouns"])
   assert not summary["landmarks_named_not_present"] or speaker.PRESETS["small"][
       "max_ungrounded"] > 0
