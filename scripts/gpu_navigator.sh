@@ -4,13 +4,14 @@
 #            where installed) on all host cores            -> $OUT/planner.csv
 #   bench    `jaxplore bench navigator` (env, eval, train modes at BENCH_BATCH) with the
 #            shipped mapper                                 -> $OUT/navigator.csv
-#   train    the Table 1 rewards (REWARDS) trained one after another on the whole GPU, each
+#   train    the Table 1 rewards (REWARDS: configs/navigator/<name>.py names, name@seed for
+#            another seed) trained one after another on the whole GPU, each
 #            under a wall-clock budget of TRAIN_SECONDS (compile included; a rerun
 #            resumes each from its last iteration), then their workdirs packed
 #                                                           -> $OUT/navigators.tar.aa, ...
 #            (cat them | tar -x: runs/nav-<reward>/). With BASE_CONFIG set (e.g.
 #            configs/navigator/gpu_small.py) each reward trains on that file instead, with
-#            only the reward's name and scale (read from configs/navigator/<reward>.py), the
+#            the reward block of configs/navigator/<reward>.py (name, scale, settings), the
 #            budget and no TensorBoard set, TRAIN_PARALLEL runs at a time (how Table 1's
 #            H100 rows were trained: benchmarks/README.md, "Table 1 on one H100")
 #   eval     Table 1: the trained navigators (runs/nav-*, or carried runs/navigators.tar.*)
@@ -60,23 +61,36 @@ for stage in $STAGES; do
       # did not get past their first iteration within a call (benchmarks/README.md, "Device
       # attempts"). Each run checkpoints, so a later call resumes it (runs/ is kept on a
       # warm machine).
-      for r in $REWARDS; do
+      for entry in $REWARDS; do
+        # An entry is a config name, or name@seed for another seed (workdir nav-name-s<seed>).
+        r=${entry%@*}; seed=0; run=$r
+        [ "$entry" != "$r" ] && seed=${entry#*@} && run=$r-s$seed
         if [ -n "$BASE_CONFIG" ]; then
-          scale=$(python3 -c "from jaxplore.train import config as c; \
-print(c.load_config_file('configs/navigator/$r.py').reward.scale)")
+          # BASE_CONFIG with the whole reward block (name, scale, the reward's own settings)
+          # of configs/navigator/$r.py, as a config file of its own (the run records it).
+          mkdir -p runs/configs
+          cat > "runs/configs/$r.py" <<PY
+"""$BASE_CONFIG with the reward block of configs/navigator/$r.py (scripts/gpu_navigator.sh)."""
+from jaxplore.train.config import load_config_file
+
+
+def get_config():
+  c = load_config_file("$PWD/$BASE_CONFIG").unlock()
+  c.reward = load_config_file("$PWD/configs/navigator/$r.py").reward
+  return c.lock()
+PY
           while [ "$(jobs -rp | wc -l)" -ge "$TRAIN_PARALLEL" ]; do wait -n; done
           XLA_PYTHON_CLIENT_MEM_FRACTION=$(python3 -c "print(round(0.9 / $TRAIN_PARALLEL, 3))") \
-          jaxplore train navigator --config "$BASE_CONFIG" --workdir "runs/nav-$r" \
-            --config.reward.name="$r" --config.reward.scale="$scale" \
-            --config.max_seconds="$TRAIN_SECONDS" --config.tensorboard=false \
-            > "$OUT/train-$r.log" 2>&1 &
+          jaxplore train navigator --config "runs/configs/$r.py" --workdir "runs/nav-$run" \
+            --config.seed="$seed" --config.max_seconds="$TRAIN_SECONDS" \
+            --config.tensorboard=false > "$OUT/train-$run.log" 2>&1 &
         else
           jaxplore train navigator \
-            --config "configs/navigator/$r.py" --workdir "runs/nav-$r" \
+            --config "configs/navigator/$r.py" --workdir "runs/nav-$run" --config.seed="$seed" \
             --config.num_envs="$TRAIN_ENVS" --config.episode_length="$TRAIN_STEPS" \
             --config.max_seconds="$TRAIN_SECONDS" --config.navigator.grid="$GRID" \
             --config.checkpoint_every=1 --config.max_to_keep=1 --config.tensorboard=false \
-            > "$OUT/train-$r.log" 2>&1
+            > "$OUT/train-$run.log" 2>&1
         fi
       done
       wait
