@@ -35,7 +35,7 @@ def _explore(a):
 
 
 def _scene(a):
-  from jaxplore.sim.views import write_scene_views
+  from jaxplore.report.scene import write_scene_views
   paths = write_scene_views(a.family, a.split, a.index, a.out, views=a.views)
   for p in paths:
     print(p)
@@ -175,7 +175,7 @@ def _evaluate_captioner(a):
   try:
     result = ev.run(ev.Request(checkpoint=a.checkpoint, rescore=a.rescore,
                                coco=not a.no_coco, split=a.split, beam=a.beam, data=a.data,
-                               max_images=a.max_images, out=a.out))
+                               max_images=a.max_images, out=a.out, grounded=a.grounded))
   except OSError as err:   # no or a damaged checkpoint: one line, like bad input
     raise ValueError(" ".join(str(err).split())) from err
   print(ev.format_table(result))
@@ -322,6 +322,10 @@ def main(argv=None):
   ec.add_argument("--data", default=None, metavar="DIR",
                   help="COCO-format folder instead of the run config's data.<split>_dir")
   ec.add_argument("--max-images", type=int, default=0, help="first N views only (0 = all)")
+  ec.add_argument("--grounded", type=float, default=0.0, metavar="T",
+                  help="grounded decoding: captions name only objects the CLIP's object head "
+                       "gives p >= T (caption.grounded; 0 = off, as Table 2; the shipped "
+                       "value is weights/captioner/MANIFEST.json's 'grounded')")
   ec.add_argument("--out", default=None,
                   help="JSON path (default <checkpoint>/eval-<split>-beam<k>.json, "
                        "...-nococo.json with --no-coco; with --rescore, next to FILE without "

@@ -139,6 +139,14 @@ def _readme(m: dict) -> str:
             "scorer on `caption.cider.coco_tokenize` tokens.", "",
             "Reproduce: " + f"`{m['command']}`; evaluate with `jaxplore evaluate captioner "
             "--checkpoint weights/captioner --data DIR`."]
+  g = m.get("grounded")
+  if g:
+    lines += ["", f"Grounded decoding (`jaxplore.caption.grounded`): `jaxplore explore` and the "
+              f"episode evaluation decode constrained to the objects the CLIP's object head "
+              f"gives p >= {g['threshold']} (MANIFEST.json \"grounded\"; {g.get('chosen_by')}). "
+              f"The `-grounded{g['threshold']:g}` rows above are those decodings; `jaxplore "
+              f"evaluate captioner --grounded {g['threshold']:g}` reproduces them, and without "
+              "the flag it decodes plainly (Table 2's rows)."]
   return "\n".join(lines) + "\n"
 
 
@@ -182,16 +190,24 @@ def _write_manifest(out: str, manifest: dict) -> None:
     f.write(_readme(manifest))
 
 
-def refresh(folder: str, evals_dir: str) -> dict:
+def refresh(folder: str, evals_dir: str, grounded: dict | None = None) -> dict:
   """Rewrites MANIFEST.json and README.md of a shipped folder with the eval-*.json of
-  `evals_dir` (e.g. rescored with Java after a device run); the weights are untouched."""
+  `evals_dir` (e.g. rescored with Java after a device run, or grounded decodings), added to
+  the evaluations it holds (same name: replaced); the weights are untouched.
+
+  grounded: {"threshold": T, ...}, the grounded-decoding threshold the main job uses
+  (`caption.live.manifest_grounded`), with how it was chosen.
+  """
   from jaxplore.caption.load import load_captioner
   with open(os.path.join(folder, "MANIFEST.json")) as f:
     manifest = json.load(f)
   evals = _evals(evals_dir)
   if not evals:
     raise SystemExit(f"no eval-*.json in {evals_dir}")
-  manifest["captioner_eval"] = evals
+  manifest["captioner_eval"] = {**manifest.get("captioner_eval", {}), **evals}
+  evals = manifest["captioner_eval"]
+  if grounded is not None:
+    manifest["grounded"] = grounded
   manifest["table2_rows"] = _table2_rows(evals, load_captioner(folder).sidecar, "shipped")
   _write_manifest(folder, manifest)
   return manifest
@@ -249,6 +265,10 @@ def main():
   p.add_argument("--refresh", default=None, metavar="FOLDER",
                  help="rewrite FOLDER's MANIFEST.json/README.md from --evals DIR's eval-*.json")
   p.add_argument("--evals", default=None, metavar="DIR", help="with --refresh")
+  p.add_argument("--grounded", type=float, default=None, metavar="T",
+                 help="with --refresh: the grounded-decoding threshold to ship")
+  p.add_argument("--grounded-note", default="",
+                 help="with --grounded: how T was chosen (kept in the manifest)")
   a = p.parse_args()
   if a.unpack:
     print(unpack(a.unpack, a.out))
@@ -256,7 +276,9 @@ def main():
   if a.refresh:
     if not a.evals:
       p.error("--refresh needs --evals DIR")
-    print(json.dumps(refresh(a.refresh, a.evals)["table2_rows"], indent=2))
+    grounded = (None if a.grounded is None else
+                {"threshold": a.grounded, "chosen_by": a.grounded_note})
+    print(json.dumps(refresh(a.refresh, a.evals, grounded)["table2_rows"], indent=2))
     return
   if not a.captioner:
     p.error("--captioner is required (or --unpack DIR)")

@@ -75,7 +75,8 @@ def row_of(model: str, result: dict, side: dict, beam: int) -> dict:
   cap = side["captioner"]
   row = dict(model=model, features=side["features"], dec_layers=cap["dec_layers"],
              enc_layers=cap["enc_layers"], d_model=cap["d_model"], heads=cap["num_heads"],
-             step=result["step"], phase=side["phase"], images=result["images"], beam=beam)
+             step=result["step"], phase=side["phase"], images=result["images"], beam=beam,
+             grounded=result.get("grounded") or 0)
   for name in COLUMNS:
     v = result["metrics"].get(name)
     row[name] = "" if v is None else round(v if name == "CLIP-S" else 100 * v, 2)

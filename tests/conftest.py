@@ -28,6 +28,23 @@ for flag in ("--xla_backend_optimization_level=0", "--xla_cpu_use_fusion_emitter
     os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " " + flag).strip()
 sys.path.insert(0, os.path.join(os.path.dirname(__file__), "sim"))
 
+# A compilation cache for this run only: many tests compile programs another test (or an
+# earlier process of the same test: kill -> resume, the CLI subprocesses) compiled already,
+# from new closures that jit's in-memory cache cannot match; XLA's persistent cache keys on
+# the program itself. Made by the first process (pytest, before its xdist workers start, so
+# they and every subprocess inherit the folder) and removed when that process exits. A
+# JAX_COMPILATION_CACHE_DIR already set is used as it is and kept.
+if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
+  import atexit
+  import shutil
+  import tempfile
+  _xla_cache = tempfile.mkdtemp(prefix="jaxplore-tests-xla-cache-")
+  os.environ["JAX_COMPILATION_CACHE_DIR"] = _xla_cache
+  # Every program (most of the suite's are sub-second compiles, repeated across tests).
+  os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0")
+  os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
+  atexit.register(shutil.rmtree, _xla_cache, ignore_errors=True)
+
 # The files that take longest (each 1-7 minutes on 2 cores, most of it XLA compiling), run
 # first: `--dist loadfile` hands files to the two workers in collection order, so a long
 # file collected last would leave one worker running it alone at the end.

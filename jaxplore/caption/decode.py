@@ -35,7 +35,20 @@ def _check_len(model: Captioner, max_len: int):
     raise ValueError(f"max_len {max_len} exceeds the positional table {model.cfg.max_len}")
 
 
-def _autoregress(model: Captioner, cache: DecodeCache, max_len: int, choose, key):
+def _ban(logits, prev, banned):
+  """logits [..., V] with the tokens `banned` after `prev` set to _NEG.
+
+  banned: bool [B, V, V] (previous token, next token) or None; prev: int32 [B] or [B, K]
+  (the rows of logits: [B, V] or [B, K, V]).
+  """
+  if banned is None:
+    return logits
+  rows = jnp.take_along_axis(banned, prev.reshape(prev.shape[0], -1, 1), axis=1)
+  return jnp.where(rows.reshape(logits.shape), _NEG, logits)
+
+
+def _autoregress(model: Captioner, cache: DecodeCache, max_len: int, choose, key,
+                 banned=None):
   """Shared loop of greedy and sampling; choose(logits [B, V], key) → int32 [B]."""
   cfg = model.cfg
   b = cache.mem_mask.shape[0]
@@ -48,6 +61,7 @@ def _autoregress(model: Captioner, cache: DecodeCache, max_len: int, choose, key
     t, token, cache, out, done, logp, key = c
     key, sub = jax.random.split(key)
     logits, cache = model.extend(token, t, cache)
+    logits = _ban(logits, token, banned)
     nxt = choose(logits, sub)
     lp = jnp.take_along_axis(jax.nn.log_softmax(logits), nxt[:, None], axis=1)[:, 0]
     nxt = jnp.where(done, cfg.pad_id, nxt)
@@ -64,12 +78,15 @@ def _autoregress(model: Captioner, cache: DecodeCache, max_len: int, choose, key
 
 
 @functools.partial(jax.jit, static_argnums=0, static_argnames=("max_len",))
-def greedy_decode(graphdef, state, features, mask=None, boxes=None, *, max_len: int):
+def greedy_decode(graphdef, state, features, mask=None, boxes=None, banned=None, *,
+                  max_len: int):
   """Greedy decoding.
 
   Args:
     graphdef, state: `nnx.split` of a `Captioner`.
     features: float [B, N, F]; mask: bool [B, N] or None; boxes: float [B, N, 4] or None.
+    banned: bool [B, V, V] or None: token j may not follow token i where banned[b, i, j]
+      (the first token follows [BOS]); `caption.grounded.banned_bigrams`.
     max_len: most generated tokens (≤ cfg.max_len).
 
   Returns:
@@ -79,7 +96,7 @@ def greedy_decode(graphdef, state, features, mask=None, boxes=None, *, max_len: 
   _check_len(model, max_len)
   cache = _prefill(model, features, mask, boxes, max_len)
   choose = lambda logits, key: jnp.argmax(logits, axis=-1).astype(jnp.int32)
-  return _autoregress(model, cache, max_len, choose, jax.random.key(0))
+  return _autoregress(model, cache, max_len, choose, jax.random.key(0), banned)
 
 
 @functools.partial(jax.jit, static_argnums=0,
@@ -101,8 +118,8 @@ def sample_decode(graphdef, state, features, key, mask=None, boxes=None, *, max_
 
 @functools.partial(jax.jit, static_argnums=0,
                    static_argnames=("max_len", "beam_size", "length_penalty"))
-def beam_search(graphdef, state, features, mask=None, boxes=None, *, max_len: int,
-                beam_size: int = 3, length_penalty: float = 0.0):
+def beam_search(graphdef, state, features, mask=None, boxes=None, banned=None, *,
+                max_len: int, beam_size: int = 3, length_penalty: float = 0.0):
   """Beam search with a KV cache.
 
   A finished beam can only be extended by [PAD] at log-probability 0, so it keeps its score
@@ -112,6 +129,7 @@ def beam_search(graphdef, state, features, mask=None, boxes=None, *, max_len: in
   Args:
     graphdef, state: `nnx.split` of a `Captioner`.
     features: float [B, N, F]; mask: bool [B, N] or None; boxes: float [B, N, 4] or None.
+    banned: bool [B, V, V] or None, as in `greedy_decode` (every beam of image b).
     max_len: most generated tokens; beam_size: K.
 
   Returns:
@@ -136,7 +154,7 @@ def beam_search(graphdef, state, features, mask=None, boxes=None, *, max_len: in
   def body(c):
     t, token, cache, out, scores, done = c
     logits, cache = model.extend(token.reshape(b * k), t, cache)
-    logp = jax.nn.log_softmax(logits).reshape(b, k, v)
+    logp = _ban(jax.nn.log_softmax(logits).reshape(b, k, v), token, banned)
     logp = jnp.where(done[..., None], pad_row, logp)
     cand = (scores[..., None] + logp).reshape(b, k * v)
     scores, idx = jax.lax.top_k(cand, k)                    # [B, K]
@@ -159,3 +177,32 @@ def beam_search(graphdef, state, features, mask=None, boxes=None, *, max_len: in
   out = jnp.take_along_axis(out, order[..., None], axis=1)
   scores = jnp.take_along_axis(scores, order, axis=1)
   return out[:, 0], scores[:, 0], out, scores
+
+
+@functools.partial(jax.jit, static_argnums=0, static_argnames=("candidates",))
+def candidate_scores(graphdef, state, features, tokens, mask=None, boxes=None, *,
+                     candidates: int):
+  """The captioner's mean log-probability per token of given captions (teacher forcing).
+
+  Args:
+    graphdef, state: `nnx.split` of a `Captioner`.
+    features: float [B, N, F]; mask, boxes: as `greedy_decode`.
+    tokens: int32 [B·C, T] captions in decode's output convention (no [BOS]; [EOS] then
+      [PAD]); rows b·C .. b·C + C − 1 belong to image b.
+    candidates: C.
+
+  Returns:
+    float32 [B, C]: Σ_t log p(w_t | w_<t, image) / #tokens, [EOS] included; comparable
+    across caption lengths (the sum would favour the shortest).
+  """
+  model = nnx.merge(graphdef, state)
+  memory, mem_mask = model.encode(features, mask, boxes)
+  memory = jnp.repeat(memory, candidates, axis=0)
+  mem_mask = jnp.repeat(mem_mask, candidates, axis=0)
+  bos = jnp.full((tokens.shape[0], 1), model.cfg.bos_id, jnp.int32)
+  logits = model.decode(jnp.concatenate([bos, tokens[:, :-1]], axis=1), memory, mem_mask)
+  lp = jnp.take_along_axis(jax.nn.log_softmax(logits.astype(jnp.float32)),
+                           tokens[..., None], axis=-1)[..., 0]
+  w = (tokens != model.cfg.pad_id).astype(jnp.float32)
+  mean = jnp.sum(lp * w, axis=1) / jnp.maximum(jnp.sum(w, axis=1), 1.0)
+  return mean.reshape(-1, candidates)

@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import json
 import os
-from typing import TYPE_CHECKING, Callable, NamedTuple
+from typing import TYPE_CHECKING, Callable, NamedTuple, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -32,6 +32,7 @@ from flax import nnx
 
 from jaxplore.caption import data as data_lib
 from jaxplore.caption import decode as decode_lib
+from jaxplore.caption import grounded as grounded_lib
 from jaxplore.caption import tokenizer as tok_lib
 from jaxplore.checkpoint import CheckpointMismatchError
 
@@ -90,11 +91,13 @@ class Features(NamedTuple):
 
   features: float32 [N, S, F] grid tokens (S = G) or region features (S = R).
   mask: bool [N, R] valid regions, or None (grid). boxes: float32 [N, R, 4] normalised
-  (x0, y0, x1, y1), or None (grid).
+  (x0, y0, x1, y1), or None (grid). object_probs: float32 [N, C] the CLIP object head's
+  p(category visible) (`caption.grounded`), or None.
   """
   features: jax.Array
   mask: jax.Array | None
   boxes: jax.Array | None
+  object_probs: jax.Array | None = None
 
 
 def instance_boxes(ds: data_lib.CaptionDataset, max_objects: int):
@@ -173,28 +176,32 @@ def pooling_weights(boxes: np.ndarray, valid: np.ndarray, grid_side: int) -> np.
 
 
 def dataset_features(clip: LoadedCLIP, ds: data_lib.CaptionDataset, kind: str,
-                     max_objects: int, chunk: int, grid_fn: Callable | None = None
-                     ) -> Features:
+                     max_objects: int, chunk: int, grid_fn: Callable | None = None,
+                     probs_fn: Callable | None = None) -> Features:
   """CLIP grid ("grid") or region ("region") features of every image of `ds`, on device.
 
   Grid: the CLIP's grid tokens [N, G, F]. Region: those tokens mean-pooled inside each
   visible instance's true box [N, 1 + max_objects, F] + mask + boxes (module docstring).
   `grid_fn`: a `make_grid_encoder(clip.graphdef)` to reuse (one compile for many sets).
+  `probs_fn`: a `grounded.make_object_probabilities(clip.graphdef)`; given, the result
+  holds the object head's probabilities of every view (`Features.object_probs`).
   """
   if kind not in ("grid", "region"):
     raise ValueError(f"features={kind!r}: choose 'grid' or 'region'")
   images = data_lib.load_uint8(ds, clip.image_size)
   grid_fn = grid_fn or make_grid_encoder(clip.graphdef)
   grid = jnp.asarray(batched(grid_fn, (clip.state,), images, chunk))
+  probs = (None if probs_fn is None else
+           jnp.asarray(batched(probs_fn, (clip.state,), np.asarray(grid), chunk)))
   if kind == "grid":
-    return Features(grid, None, None)
+    return Features(grid, None, None, probs)
   g = int(round(np.sqrt(grid.shape[1])))
   if g * g != grid.shape[1]:
     raise ValueError(f"the CLIP grid has {grid.shape[1]} tokens, not a square")
   boxes, valid = instance_boxes(ds, max_objects)
   w = jnp.asarray(pooling_weights(boxes, valid, g))
   feats = jnp.einsum("nrg,ngf->nrf", w, grid)
-  return Features(feats, jnp.asarray(valid), jnp.asarray(boxes))
+  return Features(feats, jnp.asarray(valid), jnp.asarray(boxes), probs)
 
 
 def check_feature_dim(feats: Features, cfg: cap_lib.CaptionerConfig, clip_workdir: str):
@@ -205,24 +212,105 @@ def check_feature_dim(feats: Features, cfg: cap_lib.CaptionerConfig, clip_workdi
         f"captioner expects feature_dim={cfg.feature_dim}: use the CLIP it was trained on")
 
 
-def caption_split(graphdef, params, feats: Features, tokenizer, max_len: int, chunk: int,
-                  beam: int = 1) -> list[str]:
-  """Captions of every image: greedy (beam 1) or beam search, in fixed-size batches."""
+def caption_beams(graphdef, params, feats: Features, tokenizer, max_len: int, chunk: int,
+                  beam: int, supported: Sequence[frozenset] | None = None
+                  ) -> list[list[str]]:
+  """Every view's `beam` beam-search captions, best score first, in fixed-size batches.
+
+  supported: per view, the object categories its caption may name (`grounded.
+  supported_sets`); given, decoding is constrained to them (`grounded.banned_bigrams`).
+  """
+  if beam < 1:
+    raise ValueError(f"beam={beam} must be >= 1")
   n = feats.features.shape[0]
+  if supported is not None and len(supported) != n:
+    raise ValueError(f"{len(supported)} supported sets for {n} views")
+  vocab = _vocab_size(graphdef, params)
   out = []
   for i in range(0, n, chunk):
-    sl = lambda x: None if x is None else x[i:i + chunk]
-    part = Features(*(sl(x) for x in feats))
-    k = part.features.shape[0]
-    if k < chunk:  # pad: one compiled shape
-      pad = lambda x: None if x is None else jnp.concatenate(
-          [x, jnp.repeat(x[-1:], chunk - k, axis=0)])
-      part = Features(*(pad(x) for x in part))
+    part = _chunk(feats, i, chunk)
+    k = min(chunk, n - i)
+    banned = None
+    if supported is not None:   # built a chunk at a time: [chunk, V, V] bools
+      sets = list(supported[i:i + chunk]) + [supported[n - 1]] * (chunk - k)
+      banned = jnp.asarray(grounded_lib.banned_bigrams(tokenizer, sets, vocab))
     if beam > 1:
-      toks = decode_lib.beam_search(graphdef, params, part.features, part.mask, part.boxes,
-                                    max_len=max_len, beam_size=beam)[0]
+      toks = np.asarray(decode_lib.beam_search(graphdef, params, part.features, part.mask,
+                                               part.boxes, banned, max_len=max_len,
+                                               beam_size=beam)[2])[:k]      # [k, K, L]
     else:
-      toks = decode_lib.greedy_decode(graphdef, params, part.features, part.mask,
-                                      part.boxes, max_len=max_len)[0]
-    out += tok_lib.decode_ids(tokenizer, np.asarray(toks)[:k])
+      toks = np.asarray(decode_lib.greedy_decode(graphdef, params, part.features, part.mask,
+                                                 part.boxes, banned,
+                                                 max_len=max_len)[0])[:k, None]
+    flat = tok_lib.decode_ids(tokenizer, toks.reshape(-1, toks.shape[-1]))
+    out += [flat[j * toks.shape[1]:(j + 1) * toks.shape[1]] for j in range(k)]
+  return out
+
+
+def _vocab_size(graphdef, params) -> int:
+  """The captioner's vocabulary size V (its config's)."""
+  return int(nnx.merge(graphdef, params).cfg.vocab_size)
+
+
+def _chunk(feats: Features, i: int, chunk: int) -> Features:
+  """feats[i:i + chunk], the last chunk padded with copies of its last view (one shape)."""
+  part = Features(*(None if x is None else x[i:i + chunk] for x in feats))
+  k = part.features.shape[0]
+  if k < chunk:
+    part = Features(*(None if x is None else jnp.concatenate(
+        [x, jnp.repeat(x[-1:], chunk - k, axis=0)]) for x in part))
+  return part
+
+
+def caption_split(graphdef, params, feats: Features, tokenizer, max_len: int, chunk: int,
+                  beam: int = 1, grounded: float = 0.0) -> list[str]:
+  """Captions of every image: greedy (beam 1) or beam search, in fixed-size batches.
+
+  grounded > 0: grounded decoding at that object-head threshold (`caption.grounded`; needs
+  `feats.object_probs`): of the candidates that name only supported objects (the beams of
+  the constrained and of the plain decoding, and the plain beams cut before their first
+  unsupported object), the one the captioner itself scores highest per token.
+  """
+  if grounded <= 0:
+    return [b[0] for b in caption_beams(graphdef, params, feats, tokenizer, max_len, chunk,
+                                        beam)]
+  if feats.object_probs is None:
+    raise ValueError("grounded decoding needs the CLIP's object probabilities: build the "
+                     "features with dataset_features(..., probs_fn=grounded."
+                     "make_object_probabilities(clip.graphdef))")
+  ok = grounded_lib.supported_sets(np.asarray(feats.object_probs), grounded)
+  constrained = caption_beams(graphdef, params, feats, tokenizer, max_len, chunk, beam, ok)
+  plain = caption_beams(graphdef, params, feats, tokenizer, max_len, chunk, beam)
+  unfinished = lambda text: len(tokenizer(text)["input_ids"]) > max_len + 1  # [BOS] .. [EOS]
+  cands = [grounded_lib.candidates(c, p, s, unfinished)
+           for c, p, s in zip(constrained, plain, ok)]
+  scores = score_captions(graphdef, params, feats, tokenizer, cands, max_len, chunk,
+                          3 * beam)
+  return [c[int(np.argmax(s))] for c, s in zip(cands, scores)]
+
+
+def score_captions(graphdef, params, feats: Features, tokenizer, texts: Sequence[Sequence[str]],
+                   max_len: int, chunk: int, per_view: int) -> list[np.ndarray]:
+  """The captioner's mean log-probability per token of each view's candidate captions
+  (`decode.candidate_scores`), in fixed-size batches of `chunk` views x `per_view`
+  candidates (fewer are padded, more refused): one compiled shape.
+
+  Returns: per view, float32 [len(texts[i])].
+  """
+  n = feats.features.shape[0]
+  if len(texts) != n:
+    raise ValueError(f"{len(texts)} candidate lists for {n} views")
+  if any(not 1 <= len(t) <= per_view for t in texts):
+    raise ValueError(f"every view needs 1..{per_view} candidates")
+  out = []
+  for i in range(0, n, chunk):
+    part = _chunk(feats, i, chunk)
+    k = min(chunk, n - i)
+    rows = list(texts[i:i + k]) + [texts[n - 1]] * (chunk - k)
+    flat = [r[j] if j < len(r) else r[0] for r in rows for j in range(per_view)]
+    ids = tok_lib.encode_captions(tokenizer, flat, max_len + 1)[:, 1:]   # no [BOS]
+    s = np.asarray(decode_lib.candidate_scores(graphdef, params, part.features,
+                                               jnp.asarray(ids), part.mask, part.boxes,
+                                               candidates=per_view))
+    out += [s[j, :len(rows[j])] for j in range(k)]
   return out

@@ -22,6 +22,7 @@ rendered exactly as its training views were. A model trained at another side (e.
 """
 from __future__ import annotations
 
+import json
 import os
 from typing import NamedTuple
 
@@ -30,9 +31,10 @@ import jax.numpy as jnp
 import numpy as np
 from flax import nnx
 
+from jaxplore.caption import grounded as grounded_lib
 from jaxplore.caption import infer
 from jaxplore.caption import tokenizer as tok_lib
-from jaxplore.caption.load import clip_workdir_of, load_captioner, load_clip
+from jaxplore.caption.load import WeightsError, clip_workdir_of, load_captioner, load_clip
 
 DEFAULT_WEIGHTS = os.path.join(os.path.dirname(os.path.dirname(os.path.dirname(
     os.path.abspath(__file__)))), "weights", "captioner")
@@ -78,6 +80,22 @@ class ViewFeatures(NamedTuple):
   embedding: np.ndarray
 
 
+def manifest_grounded(workdir: str) -> float:
+  """The grounded-decoding threshold shipped weights name (MANIFEST.json "grounded"), or 0
+  (a training workdir, or weights shipped without one)."""
+  path = os.path.join(workdir, "MANIFEST.json")
+  if not os.path.isfile(path):
+    return 0.0
+  try:
+    with open(path) as f:
+      value = json.load(f).get("grounded", 0.0)
+  except (OSError, ValueError) as err:
+    raise WeightsError(f"cannot read {path} ({err}). Fix: restore the weights folder") from None
+  if isinstance(value, dict):   # {"threshold": T, ...}: the sweep's record
+    value = value.get("threshold", 0.0)
+  return float(value or 0.0)
+
+
 def _pad_to(x: np.ndarray, n: int) -> np.ndarray:
   """x with its last row repeated to n rows (one compiled shape for a short final batch)."""
   k = len(x)
@@ -93,9 +111,12 @@ class LiveCaptioner:
     batch: views per compiled call (CLIP and decoder).
     max_len: most generated tokens (default: the captioner's).
     beam: 1 = greedy decoding, K > 1 = beam search with K beams.
+    grounded: the object-head threshold of grounded decoding (`caption.grounded`; 0 = off);
+      None = the value the weights' MANIFEST.json names ("grounded"), else 0.
   """
 
-  def __init__(self, workdir: str, batch: int = 8, max_len: int | None = None, beam: int = 1):
+  def __init__(self, workdir: str, batch: int = 8, max_len: int | None = None, beam: int = 1,
+               grounded: float | None = None):
     if batch < 1 or beam < 1:
       raise ValueError(f"LiveCaptioner: batch={batch} and beam={beam} must be >= 1")
     self.captioner = load_captioner(workdir)
@@ -120,6 +141,11 @@ class LiveCaptioner:
 
     self._encode = encode
     self._encode_text = infer.make_encoders(graphdef)[1]
+    self.grounded = manifest_grounded(workdir) if grounded is None else float(grounded)
+    if not 0.0 <= self.grounded < 1.0:
+      raise ValueError(f"grounded={self.grounded}: a probability threshold in [0, 1)")
+    self._object_probs = (grounded_lib.make_object_probabilities(graphdef)
+                          if self.grounded > 0 else None)
 
   @property
   def image_size(self) -> int:
@@ -171,10 +197,15 @@ class LiveCaptioner:
     """Captions of views from their CLIP grid tokens [N, G, F] (greedy or beam search)."""
     if grid.shape[0] == 0:
       return []
-    feats = infer.Features(jnp.asarray(grid), None, None)
+    grid = jnp.asarray(grid)
+    probs = None
+    if self._object_probs is not None:
+      probs = jnp.asarray(infer.batched(self._object_probs, (self.clip.state,),
+                                        np.asarray(grid), self.batch))
+    feats = infer.Features(grid, None, None, probs)
     return infer.caption_split(self.captioner.graphdef, self.captioner.params, feats,
                                self.captioner.tokenizer, self.max_len, self.batch,
-                               beam=self.beam)
+                               beam=self.beam, grounded=self.grounded)
 
   def clip_s(self, embedding: np.ndarray, texts: list[str]) -> np.ndarray:
     """float64 [N] CLIP-S (Hessel et al. 2021, w = 2.5) of each view with its caption.

@@ -87,7 +87,7 @@ def load_models(checkpoint: str) -> Models:
 def evaluate(checkpoint: str, split: str = "test", beam: int = 3, out: str | None = None,
              data_dir: str | None = None, max_images: int = 0, chunk: int = 32,
              meteor: bool = True, coco: bool = True, matcher: str = "auto",
-             models: Models | None = None) -> dict:
+             models: Models | None = None, grounded: float = 0.0) -> dict:
   """Decodes `split` with the captioner of `checkpoint` and scores it.
 
   Args:
@@ -103,6 +103,8 @@ def evaluate(checkpoint: str, split: str = "test", beam: int = 3, out: str | Non
       null until `rescore(out)`.
     matcher: how mentioned objects are found (`grounding.mentions`: auto, spacy, synonyms).
     models: `load_models(checkpoint)` already loaded (several splits in one process).
+    grounded: the CLIP object-head threshold of grounded decoding (`caption.grounded`;
+      0 = plain decoding, as Table 2's rows).
 
   Returns:
     {"metrics": {name: float | None}, "grounding", "SPICE_reason", "coco", "step", "split",
@@ -120,6 +122,8 @@ def evaluate(checkpoint: str, split: str = "test", beam: int = 3, out: str | Non
     raise ValueError(f"--split {split!r}: choose train, val or test")
   if beam < 1:
     raise ValueError(f"--beam {beam} must be >= 1")
+  if not 0.0 <= grounded < 1.0:
+    raise ValueError(f"--grounded {grounded}: a probability threshold in [0, 1) (0: off)")
   if coco:
     caption_metrics.require_java()  # fail before minutes of decoding, not after
   models = models or load_models(checkpoint)
@@ -139,11 +143,15 @@ def evaluate(checkpoint: str, split: str = "test", beam: int = 3, out: str | Non
   if max_images:
     ds = data_lib.CaptionDataset(ds.root, ds.image_ids[:max_images],
                                  ds.image_paths[:max_images], ds.captions[:max_images])
+  probs_fn = None
+  if grounded > 0:
+    from jaxplore.caption import grounded as grounded_lib
+    probs_fn = grounded_lib.make_object_probabilities(clip.graphdef)
   feats = infer.dataset_features(clip, ds, side["features"], side["max_objects"], chunk,
-                                 grid_fn=models.grid)
+                                 grid_fn=models.grid, probs_fn=probs_fn)
   infer.check_feature_dim(feats, cap.config, clip_dir)
   cands = infer.caption_split(cap.graphdef, cap.params, feats, cap.tokenizer,
-                              cap.config.max_len, chunk, beam=beam)
+                              cap.config.max_len, chunk, beam=beam, grounded=grounded)
 
   images = data_lib.load_uint8(ds, clip.image_size)
   ids = tok_lib.encode_captions(clip.tokenizer, cands, clip.text_len)
@@ -156,7 +164,7 @@ def evaluate(checkpoint: str, split: str = "test", beam: int = 3, out: str | Non
                                     clip.text_len)
   ref_txt = infer.batched(enc_txt, (clip.state,), ref_ids, chunk)
 
-  suffix = "" if coco else NOCOCO_SUFFIX
+  suffix = (f"-grounded{grounded:g}" if grounded > 0 else "") + ("" if coco else NOCOCO_SUFFIX)
   out = os.path.abspath(out or os.path.join(checkpoint, f"eval-{split}-beam{beam}{suffix}.json"))
   metrics = {k: None for k in METRICS}
   metrics["CLIP-S"] = float(np.mean(clip_s))
@@ -168,7 +176,8 @@ def evaluate(checkpoint: str, split: str = "test", beam: int = 3, out: str | Non
     row.update(extra)
   doc = {"metrics": metrics, "grounding": block,
          "SPICE_reason": caption_metrics.SPICE_UNAVAILABLE, "coco": _not_computed(out),
-         "step": cap.step, "split": split, "beam": beam, "images": len(ds),
+         "step": cap.step, "split": split, "beam": beam, "grounded": grounded,
+         "images": len(ds),
          "data": os.path.abspath(ds.root), "out": out, "captions": rows}
   if coco:
     doc = score_document(doc, meteor)
@@ -337,8 +346,9 @@ def _write(doc: dict, out: str) -> dict:
 def format_table(result: dict) -> str:
   """A two-column text table of the metrics (x100 like the paper, CLIP-S as is)."""
   g = result.get
+  grounded = f", grounded {g('grounded')}" if g("grounded") else ""
   lines = [f"captioner step {g('step', '?')}, {g('split', '?')} ({g('images', '?')} views), "
-           f"beam {g('beam', '?')}", f"{'metric':<10} {'value':>8}"]
+           f"beam {g('beam', '?')}{grounded}", f"{'metric':<10} {'value':>8}"]
   for k in METRICS:
     v = result["metrics"].get(k)
     if v is None:
@@ -389,7 +399,7 @@ class Request:
     checkpoint: a `jaxplore train captioner` workdir (decode, CLIP-S, COCO metrics).
     rescore: a `--no-coco` evaluation JSON whose COCO metrics to compute.
     coco: False skips the Java scorers (CLIP-S only); only with `checkpoint`.
-    split, beam, data, max_images, out: as `evaluate` (out also for `rescore`).
+    split, beam, data, max_images, out, grounded: as `evaluate` (out also for `rescore`).
   """
   checkpoint: str | None = None
   rescore: str | None = None
@@ -399,6 +409,7 @@ class Request:
   data: str | None = None
   max_images: int = 0
   out: str | None = None
+  grounded: float = 0.0
 
 
 def run(req: Request) -> dict:
@@ -419,7 +430,8 @@ def run(req: Request) -> dict:
       raise ValueError("give --checkpoint DIR (decode and score a split) or --rescore FILE "
                        "(score a --no-coco JSON)")
     return evaluate(req.checkpoint, split=req.split, beam=req.beam, out=req.out,
-                    data_dir=req.data, max_images=req.max_images, coco=req.coco)
+                    data_dir=req.data, max_images=req.max_images, coco=req.coco,
+                    grounded=req.grounded)
   except JavaNotFoundError as err:  # bad environment, reported like bad input (exit 2)
     raise ValueError(f"{err} Or decode with --no-coco here and run --rescore FILE where "
                      "Java is.") from err

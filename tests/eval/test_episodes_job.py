@@ -183,3 +183,38 @@ def test_the_verified_speaker_speaks_checked_drafts_and_rescore_agrees(run):
 def test_a_proposal_without_a_draft_is_refused():
   with pytest.raises(ValueError, match="proposed but not captioned"):
     ev.draft_inputs(np.array([[True, True]]), np.array([[0, -1]]), [["bed"]], np.array([1.0]))
+
+
+def test_live_captioner_decodes_grounded_at_the_shipped_threshold():
+  # The shipped weights name their grounded-decoding threshold (MANIFEST.json "grounded");
+  # the live captioner (explore, evaluate episodes) decodes with it, so a caption names only
+  # categories its CLIP's object head gives p >= threshold.
+  import jax
+  import jax.numpy as jnp
+
+  from jaxplore.caption import describe, grounded, live
+  from jaxplore.scenes import generate
+  from jaxplore.sim.camera import CameraConfig
+  from jaxplore.sim.render import render
+  path = live.resolve("auto")
+  t = live.manifest_grounded(path)
+  assert 0 < t < 1
+  cap = live.LiveCaptioner(path, batch=4)
+  plain = live.LiveCaptioner(path, batch=4, grounded=0.0)
+  assert cap.grounded == t and plain.grounded == 0.0
+  scene = generate.generate_scene("small", "val", 0)
+  cam = CameraConfig(width=cap.image_size, rows=cap.image_size)
+  fn = jax.jit(render, static_argnums=2)
+  starts = np.asarray(scene.start_pose)
+  frames = np.stack([np.asarray(fn(scene, starts[k % len(starts)], cam)["rgb"])
+                     for k in range(4)])
+  grid = cap.encode(frames).grid
+  probs = np.asarray(jax.jit(grounded.make_object_probabilities(cap.clip.graphdef))(
+      (cap.clip.state,), jnp.asarray(grid)))
+  ok = grounded.supported_sets(probs, t)
+  texts = cap.captions(grid)
+  assert len(texts) == 4
+  for text, allowed in zip(texts, ok):
+    assert describe.mentioned(text)[0] <= allowed, (text, allowed)
+  with pytest.raises(ValueError, match="threshold in"):
+    live.LiveCaptioner(path, batch=4, grounded=1.5)

@@ -1,11 +1,11 @@
 """Sharded training steps on 8 host CPU devices give the parameters of the unsharded ones.
 
 Each check runs in a subprocess with XLA_FLAGS=--xla_force_host_platform_device_count=8
-(`sharded_checks.py`; the flag must be set before jax starts): the navigator's PPO
-iteration (envs, rollout and minibatches over 8 devices vs 1) and the captioner's XE update
+(`sharded_checks.py`; the flag must be set before jax starts): the captioner's XE update
 (batch over 8 devices vs the unsharded jit, and a one-device mesh bit for bit equal to it).
-The mapper's update has the same check, run with JAXPLORE_SLOW_TESTS=1 (its CNNs take
-minutes to compile twice on 2 cores).
+The navigator's PPO iteration (envs, rollout and minibatches over 8 devices vs 1) and the
+mapper's update have the same check, run with JAXPLORE_SLOW_TESTS=1: each compiles its
+step twice, about two minutes of the default suite's 15 on 2 cores.
 """
 import json
 import os
@@ -54,6 +54,9 @@ def test_captioner_xe_step_sharded_over_8_devices_matches_unsharded():
   assert r["params_sharding_eight"] == {"spec": "P()", "devices": 8}
 
 
+@pytest.mark.skipif(os.environ.get("JAXPLORE_SLOW_TESTS") != "1",
+                    reason="two minutes of compiling the PPO iteration twice on 2 cores; "
+                           "JAXPLORE_SLOW_TESTS=1")
 def test_navigator_ppo_iteration_sharded_over_8_devices_matches_one_device():
   r = run_on_8("navigator")
   assert r["finite"] and r["update_size"] > 1e-4

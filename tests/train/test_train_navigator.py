@@ -16,18 +16,6 @@ TINY = os.path.join(os.path.dirname(__file__), os.pardir, os.pardir, "configs", 
                     "tiny.py")
 
 
-@pytest.fixture(scope="module", autouse=True)
-def compile_cache(tmp_path_factory):
-  # The three runs below compile the same program: the persistent cache serves the 2nd, 3rd.
-  old = (jax.config.jax_compilation_cache_dir,
-         jax.config.jax_persistent_cache_min_compile_time_secs)
-  jax.config.update("jax_compilation_cache_dir", str(tmp_path_factory.mktemp("xla")))
-  jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
-  yield
-  jax.config.update("jax_compilation_cache_dir", old[0])
-  jax.config.update("jax_persistent_cache_min_compile_time_secs", old[1])
-
-
 def _cfg(iterations, *more):
   return config_lib.load_config(TINY, [f"--config.total_frames={100 * iterations}", *more])
 

@@ -7,6 +7,7 @@ import jax
 import numpy as np
 from PIL import Image
 
+from jaxplore.report.episode import frame_strip
 from jaxplore.scenes import draw, generate
 from jaxplore.sim.camera import CameraConfig
 from jaxplore.sim.render import render
@@ -15,7 +16,6 @@ from jaxplore.sim.render import render
 def write_scene_views(family: str, split: str, index: int, out: str, views: int = 4,
                       camera: CameraConfig = CameraConfig()) -> list[str]:
   """Writes out/floorplan.png and out/view_<k>.png (RGB | depth | semantic); returns paths."""
-  from jaxplore.report.episode import frame_strip
   if views < 0:
     raise ValueError(f"--views={views} must be >= 0")
   scene = generate.generate_scene(family, split, index)
