@@ -42,6 +42,11 @@ TRAIN_SECONDS=${TRAIN_SECONDS:-300}
 GRID=${GRID:-240}
 BASE_CONFIG=${BASE_CONFIG:-}
 TRAIN_PARALLEL=${TRAIN_PARALLEL:-1}
+# With BASE_CONFIG: more `--config.KEY=VALUE` overrides for every run (word-split), and a
+# tag for their workdirs (runs/nav-<RUN_TAG><reward>), so a variant does not mix with the
+# runs of the plain recipe.
+TRAIN_ARGS=${TRAIN_ARGS:-}
+RUN_TAG=${RUN_TAG:-}
 export PYTHONUNBUFFERED=1
 nvidia-smi --query-gpu=name,memory.total --format=csv > "$OUT/device.txt" 2>&1 || true
 
@@ -63,8 +68,8 @@ for stage in $STAGES; do
       # warm machine).
       for entry in $REWARDS; do
         # An entry is a config name, or name@seed for another seed (workdir nav-name-s<seed>).
-        r=${entry%@*}; seed=0; run=$r
-        [ "$entry" != "$r" ] && seed=${entry#*@} && run=$r-s$seed
+        r=${entry%@*}; seed=0; run=$RUN_TAG$r
+        [ "$entry" != "$r" ] && seed=${entry#*@} && run=$RUN_TAG$r-s$seed
         if [ -n "$BASE_CONFIG" ]; then
           # BASE_CONFIG with the whole reward block (name, scale, the reward's own settings)
           # of configs/navigator/$r.py, as a config file of its own (the run records it).
@@ -83,7 +88,7 @@ PY
           XLA_PYTHON_CLIENT_MEM_FRACTION=$(python3 -c "print(round(0.9 / $TRAIN_PARALLEL, 3))") \
           jaxplore train navigator --config "runs/configs/$r.py" --workdir "runs/nav-$run" \
             --config.seed="$seed" --config.max_seconds="$TRAIN_SECONDS" \
-            --config.tensorboard=false > "$OUT/train-$run.log" 2>&1 &
+            --config.tensorboard=false $TRAIN_ARGS > "$OUT/train-$run.log" 2>&1 &
         else
           jaxplore train navigator \
             --config "configs/navigator/$r.py" --workdir "runs/nav-$run" --config.seed="$seed" \
