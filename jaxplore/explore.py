@@ -93,6 +93,9 @@ class ExploreConfig:
   speaker: str = "auto"
   # Views per CLIP / decoder call (one compiled shape): a chunk's views in one call.
   caption_batch: int = 25
+  # Grounded decoding's object-head threshold (`caption.grounded`): < 0 = the captioner's
+  # MANIFEST.json "grounded" (0.85 for the shipped one), 0 = plain decoding.
+  caption_grounded: float = -1.0
   video: bool = True       # write episode.mp4
   # What a checkpoint's pose estimator sees (`pipelines.select_mapping`): auto | local |
   # projection.
@@ -109,6 +112,9 @@ class ExploreConfig:
       raise ValueError("--chunk and --frame-every must be >= 1")
     if self.caption_batch < 1:
       raise ValueError(f"--config.caption_batch={self.caption_batch} must be >= 1")
+    if self.caption_grounded >= 1:
+      raise ValueError(f"--config.caption_grounded={self.caption_grounded}: a threshold "
+                       "below 1 (< 0: the captioner's manifest value, 0: plain decoding)")
     if self.speaker != "auto":
       make_speaker(self.speaker, self.family)
     agent_choice(self.agent)
@@ -180,7 +186,9 @@ def explore(cfg: ExploreConfig) -> dict:
       k_reset, key, jax.tree.map(jnp.asarray, scene), params)
   start_pose = np.asarray(state.env.pose)
   captioner_path = live.resolve(cfg.captioner_checkpoint)
-  captioner = (live.LiveCaptioner(captioner_path, batch=cfg.caption_batch)
+  captioner = (live.LiveCaptioner(captioner_path, batch=cfg.caption_batch,
+                                   grounded=(None if cfg.caption_grounded < 0
+                                             else cfg.caption_grounded))
                if captioner_path else None)
   spec = DEFAULT_SPEAKERS[cfg.family] if cfg.speaker == "auto" else cfg.speaker
   if cfg.speaker == "auto" and captioner is None:
@@ -323,6 +331,7 @@ def explore(cfg: ExploreConfig) -> dict:
       wall_seconds=round(wall, 2), compile_and_first_chunk_seconds=round(compile_s, 2),
       device=jax.devices()[0].device_kind,
       captioner=captioner_path or "none (no captioner weights)",
+      caption_grounded=captioner.grounded if captioner else None,
       speaker=speaker.spec, drafts_captioned=drafted[0] if drafting else None, **description,
       captions=[{k: v for k, v in c.items() if k != "rgb"} for c in captions])
   from jaxplore.report import episode as report_lib

@@ -143,8 +143,9 @@ def _readme(m: dict) -> str:
   if g:
     lines += ["", f"Grounded decoding (`jaxplore.caption.grounded`): `jaxplore explore` and the "
               f"episode evaluation decode constrained to the objects the CLIP's object head "
-              f"gives p >= {g['threshold']} (MANIFEST.json \"grounded\"; {g.get('chosen_by')}). "
-              f"The `-grounded{g['threshold']:g}` rows above are those decodings; `jaxplore "
+              f"gives p >= {g['threshold']}, then keep the candidate the captioner scores "
+              f"best (MANIFEST.json \"grounded\"; {g.get('chosen_by')}). The "
+              f"`-grounded{g['threshold']:g}` rows above are those decodings; `jaxplore "
               f"evaluate captioner --grounded {g['threshold']:g}` reproduces them, and without "
               "the flag it decodes plainly (Table 2's rows)."]
   return "\n".join(lines) + "\n"

@@ -52,8 +52,11 @@ def test_explore_writes_report(tmp_path, capsys):
                 map_outside_free_m2=(0.0, 0.1), path_length_m=(4.546, 0.05))
   for key, (value, tol) in pinned.items():
     assert abs(summary[key] - value) <= tol, (key, summary[key], value)
-  # the captions the shipped captioner and the verified speaker's small preset speak here
-  assert summary["collisions"] == 1 and summary["captions_spoken"] == 3
+  # the captions the shipped captioner, decoded grounded at its manifest's threshold, and
+  # the verified speaker's small preset speak here (3 with plain decoding, before 080a6a0:
+  # benchmarks/README.md, "Grounded decoding")
+  assert summary["caption_grounded"] == 0.85
+  assert summary["collisions"] == 1 and summary["captions_spoken"] == 2
   b = summary["map_state_bytes"]    # every per-env map, counted from the arrays
   # uint8 maps of 961² cells x 2 channels; 3 bit maps of 961 rows of ceil(961 / 8) bytes.
   assert b["global_map"] == b["pose_map"] == b["oracle_map"] == 961 * 961 * 2

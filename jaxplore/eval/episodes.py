@@ -165,6 +165,8 @@ class EpisodesEvalConfig:
     camera_size: square camera side in pixels; 0 = the env's default (128).
     captioner_checkpoint: 'auto' (weights/captioner/) or a `jaxplore train captioner` workdir.
     beam: 1 = greedy decoding, K > 1 = beam search.
+    grounded: grounded decoding's object-head threshold (`caption.grounded`); < 0 = the
+      captioner's MANIFEST.json "grounded", 0 = plain decoding.
     caption_batch: views per CLIP / decoder call (fixed shape).
     out: output folder; '' = runs/episodes-<family>-<split>-<time>.
   """
@@ -182,6 +184,7 @@ class EpisodesEvalConfig:
   camera_size: int = 0
   captioner_checkpoint: str = "auto"
   beam: int = 1
+  grounded: float = -1.0
   caption_batch: int = 64
   out: str = ""
 
@@ -462,7 +465,8 @@ def evaluate_episodes(cfg: EpisodesEvalConfig, progress: bool = True,
     if path is None:
       raise ValueError(f"--captioner-checkpoint={cfg.captioner_checkpoint!r}: the episode "
                        "metrics need captions; weights/captioner/ holds no checkpoint")
-    captioner = live.LiveCaptioner(path, batch=cfg.caption_batch, beam=cfg.beam)
+    captioner = live.LiveCaptioner(path, batch=cfg.caption_batch, beam=cfg.beam,
+                                   grounded=None if cfg.grounded < 0 else cfg.grounded)
   t = time.perf_counter()
   captioner.warm()
   from jaxplore.eval import nouns as nouns_lib
