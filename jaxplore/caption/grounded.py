@@ -2,20 +2,27 @@
 
 The CLIP's ground-truth head (`CLIP.object_logits`, trained on the views' visible-object
 lists) gives, per view, p(category visible) for each catalog category; a category is
-*supported* at `threshold` when p >= threshold (`supported_sets`). Two levers keep captions
-to the supported categories, used together by `infer.caption_split(grounded=threshold)`:
+*supported* at `threshold` when p >= threshold (`supported_sets`). `infer.caption_split(
+grounded=threshold)` keeps captions to the supported categories in two steps:
 
 1. Constrained decoding (`banned_bigrams`): while decoding, the captioner may not emit the
-   last token of an unsupported category's noun phrase (its names, synonyms and plurals,
-   from `describe`), in the context of the token before it: "table" is banned after
+   first word piece of an unsupported category's noun (its names, synonyms and plurals,
+   from `describe`) in the context of the token before it: "table" is banned after
    "coffee" when coffee tables are unsupported, and after anything but "coffee" /
    "bedside" / "night" when neither dining tables nor those are. A bigram rule because the
    catalog's names share words ("dining table" / "dining room", "floor lamp" / "on the
-   floor"): banning a single word everywhere would forbid supported phrases too.
-2. Beam choice (`choose`): of the K beams, best score first, the first whose named objects
-   are all supported; when none is, the one naming the fewest unsupported objects (ties:
-   the better score). It catches what a bigram rule cannot see (a noun split into more
-   word pieces than two).
+   floor"): banning a single word everywhere would forbid supported phrases too. The
+   first words of an unsupported multi-word name ("trash" of "trash can") are banned too.
+2. Rescoring (`candidates`, `infer.score_captions`): constrained alone writes nonsense
+   where the noun it wanted is banned ("a view of a kitchen with a black washing of a
+   ..."), in ~45 % of the captions at the shipped threshold. So the candidates that name
+   only supported objects (the constrained beams, the plain beams, and the plain beams cut
+   before their first unsupported object, `truncate_before`), less the `degenerate` ones,
+   are scored by the captioner itself (mean log-probability per token) and the best kept.
+
+`choose` (the first supported of K beams) is the cheaper lever without a constraint; it
+buys little, since a captioner's beams name the same objects (benchmarks/README.md,
+"Grounded decoding").
 
 Threshold 0 supports everything: plain beam search. Decoding constrained by detected tags
 is Anderson et al., "Guided Open Vocabulary Image Captioning with Constrained Beam Search"

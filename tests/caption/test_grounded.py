@@ -133,10 +133,10 @@ def test_caption_split_grounded_picks_the_best_scored_supported_candidate():
   ok = grounded.supported_sets(probs, 0.5)
   constrained = infer.caption_beams(graphdef, params, feats, tok, cfg.max_len, chunk=4,
                                     beam=k, supported=ok)
-  # the constraint keeps the constrained beams clean; unconstrained, the random captioner
-  # names unsupported objects
+  # the constraint keeps every constrained beam clean (whether the random captioner's plain
+  # beams name unsupported objects depends on the tokenizer's id order, which the tokenizers
+  # library's trainer breaks ties of by hash: not asserted)
   assert all(not describe.mentioned(t)[0] - s for b, s in zip(constrained, ok) for t in b)
-  assert any(describe.mentioned(t)[0] - s for b, s in zip(beams, ok) for t in b)
   unfinished = lambda t: len(tok(t)["input_ids"]) > cfg.max_len + 1
   cands = [grounded.candidates(c, p, s, unfinished) for c, p, s in zip(constrained, beams, ok)]
   scores = infer.score_captions(graphdef, params, feats, tok, cands, cfg.max_len, 4, 3 * k)
