@@ -10,8 +10,9 @@ supported objects, the best beam), "grounded" (what `caption_split(grounded=T)` 
 candidates of both decodings and the truncated plain beams, rescored by the captioner).
 Threshold 0 is plain beam search. Fluency is measured beside grounding, since constrained
 decoding can write nonsense that names nothing: CIDEr-D (jaxplore's scorer on COCO
-tokens), the share of `grounded.degenerate` captions and words per caption. Also scores the object
-head alone as a tagger (its supported set as the "mentions"), the captioner's detector.
+tokens), the share of `grounded.degenerate` captions and words per caption. Also scores
+the object head alone as a tagger (its supported set as the "mentions"), the captioner's
+detector.
 The threshold chosen on val (`grounded.choose_threshold`: the worst val split furthest
 inside the issue's goals) is printed; `jaxplore evaluate captioner --grounded T` then scores
 test with it. The views folders are `python -m jaxplore.caption.views` output

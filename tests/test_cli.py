@@ -83,6 +83,8 @@ def test_missing_captioner_is_a_clear_error(tmp_path, capsys):
 def test_bad_input_is_a_clear_error(capsys):
   assert cli.main(["explore", "--steps", "0"]) == 2
   assert "--steps=0 must be >= 1" in capsys.readouterr().err
+  assert cli.main(["explore", "--config.caption_grounded=1.5"]) == 2
+  assert "caption_grounded=1.5: a threshold below 1" in capsys.readouterr().err
   assert cli.main(["scene", "--index", "100000", "--out", "/tmp/x"]) == 2
   assert "valid indices" in capsys.readouterr().err
 

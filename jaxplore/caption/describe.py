@@ -332,6 +332,13 @@ _NOUN_RE = re.compile(r"\b(" + "|".join(
                                  reverse=True)) + r")\b")
 
 
+def object_mentions(caption: str) -> list[tuple[int, str]]:
+  """The catalog objects a caption names, in order: (character offset, category name) per
+  mention (synonyms resolved; a category named twice appears twice)."""
+  return [(m.start(), _NOUN_TO_CATEGORY[m.group(1)])
+          for m in _NOUN_RE.finditer(caption.lower()) if m.group(1) in _NOUN_TO_CATEGORY]
+
+
 def mentioned(caption: str) -> tuple[set[str], set[str]]:
   """The catalog object categories and room types a caption names (synonyms resolved).
 

@@ -110,7 +110,11 @@ def _category_tokens(tokenizer) -> tuple[dict[str, list[tuple[int | None, int]]]
 
 
 def banned_bigrams(tokenizer, supported: Sequence[frozenset], vocab_size: int) -> np.ndarray:
-  """The decoding constraint of each view (module docstring, lever 1).
+  """The decoding constraint of each view (module docstring, step 1).
+
+  Dense: V² bools a view, 177 kB at the shipped captioner's V = 421 (a chunk of 25 views,
+  4.4 MB), but 16 MB a view at V = 4000; a larger vocabulary wants the sparse form (a
+  banned-after-anything vector plus the few phrase bigrams), not built yet.
 
   Args:
     tokenizer: the captioner's; supported: per view, the categories it may name.
@@ -153,7 +157,8 @@ def banned_bigrams(tokenizer, supported: Sequence[frozenset], vocab_size: int) -
 
 
 def choose(beams: Sequence[Sequence[str]], supported: Sequence[frozenset]) -> list[int]:
-  """Index of the chosen beam of each view (module docstring).
+  """Index of the chosen beam of each view: the first (best-scored) whose named objects are
+  all supported, else the one naming the fewest unsupported.
 
   Args:
     beams: per view, its K decoded beams, best score first.
@@ -184,12 +189,7 @@ def truncate_before(caption: str, supported: frozenset) -> str | None:
   unsupported. The caption itself when it names only supported objects; None when fewer
   than 3 words would be left (the object was the subject: "there is a black oven ...").
   """
-  first = None
-  for m in describe._NOUN_RE.finditer(caption.lower()):
-    category = describe._NOUN_TO_CATEGORY.get(m.group(1))
-    if category is not None and category not in supported:
-      first = m.start()
-      break
+  first = next((i for i, c in describe.object_mentions(caption) if c not in supported), None)
   if first is None:
     return caption
   words = caption[:first].split()
@@ -213,9 +213,7 @@ def degenerate(caption: str) -> bool:
   noun ("... with a brown", where the banned noun would have been)."""
   w = caption.lower().replace(",", " ,").split()
   grams = [tuple(w[i:i + 4]) for i in range(len(w) - 3)]
-  named = [describe._NOUN_TO_CATEGORY[m.group(1)]
-           for m in describe._NOUN_RE.finditer(caption.lower())
-           if m.group(1) in describe._NOUN_TO_CATEGORY]
+  named = [c for _, c in describe.object_mentions(caption)]
   # ... or a last noun phrase without its noun ("a view of a bathroom with a brown")
   starts = [i for i, x in enumerate(w) if x in _DETERMINERS]
   tail = " ".join(w[starts[-1] + 1:]) if starts else ""
